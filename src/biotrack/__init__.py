@@ -1,0 +1,15 @@
+"""biotrack: trajectory-tracking control and state estimation for differential-drive robots.
+
+The thesis's system: a bioinspired backstepping controller (a Grossberg shunting neuron in place of
+backstepping's C1 e_X) with a Kalman filter in the loop. Start with ``simulate("line-4")``.
+"""
+
+from .metrics import Metrics
+from .results import SimResult
+from .scenario import Scenario, load_scenario, shipped_scenarios
+from .sim import simulate
+from .tracker import Tracker
+
+__version__ = "0.1.0"
+
+__all__ = ["Metrics", "Scenario", "SimResult", "load_scenario", "shipped_scenarios", "simulate", "Tracker", "__version__"]

@@ -1,0 +1,84 @@
+"""The command line: parse, build the scenario, simulate, print or save. Nothing else lives here."""
+
+import functools
+import json
+import sys
+
+import click
+
+from .scenario import load_scenario, parse_value, shipped_scenarios
+
+
+def _clean_errors(fn):
+    """Bad input ends the command with its message and exit code 2, never a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except ValueError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+    return wrapper
+
+
+def _overrides(pairs):
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set takes key=value, got {pair!r}")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+@click.group()
+@click.version_option(package_name="biotrack")
+def main():
+    """biotrack: tracking control and state estimation for differential-drive robots."""
+
+
+@main.command("list")
+def list_scenarios():
+    """List the shipped scenarios (the thesis's experiments)."""
+    for name in shipped_scenarios():
+        click.echo(f"{name:14s} {load_scenario(name).description}")
+
+
+@main.command()
+@click.argument("scenario")
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Monte Carlo runs.")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the scenario's).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
+@click.option("--save", type=click.Path(dir_okay=False, writable=True), help="Save the full result (.npz).")
+@_clean_errors
+def run(scenario, runs, seed, settings, as_json, save):
+    """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
+    from .sim import simulate
+
+    sc = load_scenario(scenario, _overrides(settings))
+    result = simulate(sc, runs=runs, seed=seed)
+    metrics = result.metrics()
+    if save:
+        result.save(save)
+    if as_json:
+        click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict()}))
+        return
+    _print_table(sc, result, metrics)
+
+
+def _print_table(sc, result, metrics):
+    from rich.console import Console
+    from rich.table import Table
+
+    from .metrics import UNITS
+
+    table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {result.runs} run(s), seed {result.seed}")
+    for col in ("metric", "mean", "std", "95% CI of the mean", "unit"):
+        table.add_column(col, justify="left" if col in ("metric", "unit") else "right", no_wrap=True)
+    for name, s in metrics.summary().items():
+        lo, hi = s["ci95"]
+        table.add_row(name, f"{s['mean']:.5g}", f"{s['std']:.2g}", f"[{lo:.4g}, {hi:.4g}]", UNITS[name])
+    Console().print(table)

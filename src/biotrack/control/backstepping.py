@@ -1,0 +1,45 @@
+"""Conventional (Kanayama-type) backstepping control (3.1-3.2)."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._jit import jit
+from .base import Controller, check_gains, check_nonnegative
+
+
+@jit
+def backstepping_law(e_X, e_Y, e_theta, v_d, w_d, C1, C2, C3):
+    """(3.1) v = C1 e_X + v_d cos e_theta; (3.2) w = w_d + C2 v_d e_Y + C3 v_d sin e_theta."""
+    v = C1 * e_X + v_d * math.cos(e_theta)
+    w = w_d + C2 * v_d * e_Y + C3 * v_d * math.sin(e_theta)
+    return v, w
+
+
+@jit
+def _backstepping_batch(error, v_d, w_d, C1, C2, C3):
+    runs = error.shape[0]
+    v = np.empty(runs)
+    w = np.empty(runs)
+    for i in range(runs):
+        v[i], w[i] = backstepping_law(error[i, 0], error[i, 1], error[i, 2], v_d[i], w_d[i], C1, C2, C3)
+    return v, w
+
+
+@dataclass(frozen=True)
+class Backstepping(Controller):
+    """Backstepping with gains C1, C2, C3 > 0; ``soft_start_tau`` (s) ramps the feed-forward (3.11)."""
+
+    C1: float = 1.0
+    C2: float = 4.0
+    C3: float = 3.0
+    soft_start_tau: float = 0.0
+
+    def __post_init__(self):
+        check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3)
+        check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
+
+    def _command(self, error, v_d, w_d, state, dt):
+        v, w = _backstepping_batch(error, v_d, w_d, self.C1, self.C2, self.C3)
+        return v, w, state

@@ -1,0 +1,59 @@
+"""The interface every tracking controller follows, batched over runs."""
+
+import math
+
+import numpy as np
+
+from .._jit import jit
+
+
+@jit
+def soft_start(t, tau):
+    """Feed-forward scale 1 - exp(-t / tau) of the soft start (3.11); 1 when tau == 0 (no soft start)."""
+    if tau <= 0.0:
+        return 1.0
+    return 1.0 - math.exp(-t / tau)
+
+
+def check_gains(owner, **gains):
+    """Raise ValueError unless every gain is a finite number > 0."""
+    for name, value in gains.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name} must be a finite number > 0, got {value!r}")
+
+
+def check_nonnegative(owner, **values):
+    """Raise ValueError unless every value is a finite number >= 0."""
+    for name, value in values.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
+
+
+class Controller:
+    """A tracking law u = (v, w) from the body-frame error, batched over runs.
+
+    ``state_size`` is the number of internal states a robot carries (the shunting neuron's v_s for the
+    bioinspired law, none for backstepping); the state is an array of shape (runs, state_size) that
+    ``command`` returns anew and never modifies in place.
+    """
+
+    state_size = 0
+    soft_start_tau = 0.0
+
+    def initial_state(self, runs):
+        return np.zeros((runs, self.state_size))
+
+    def command(self, t, error, v_d, w_d, state, dt):
+        """Commands for errors (runs, 3) and feed-forward v_d, w_d (runs,) at time t.
+
+        Returns ``(v, w, new_state)``; the feed-forward is scaled by the soft start (3.11) when
+        ``soft_start_tau`` > 0.
+        """
+        scale = soft_start(float(t), self.soft_start_tau)
+        error = np.ascontiguousarray(error, dtype=float)
+        v_d = np.ascontiguousarray(np.broadcast_to(v_d, error.shape[:1]), dtype=float) * scale
+        w_d = np.ascontiguousarray(np.broadcast_to(w_d, error.shape[:1]), dtype=float) * scale
+        return self._command(error, v_d, w_d, np.ascontiguousarray(state, dtype=float), float(dt))
+
+    def _command(self, error, v_d, w_d, state, dt):
+        raise NotImplementedError

@@ -1,0 +1,38 @@
+"""State estimation: models, sigma points and the KF / EKF / UKF behind one interface."""
+
+from .filters import (
+    ExtendedKalmanFilter,
+    Filter,
+    KalmanFilter,
+    NoFilter,
+    UnscentedKalmanFilter,
+    check_covariance,
+    ekf_predict,
+    ekf_update,
+    ukf_predict,
+    ukf_update,
+    unscented_transform,
+)
+from .kalman import kalman_correct
+from .models import StateSpaceModel, linear_model, unicycle_pose_model
+from .sigma_points import SigmaPoints, sigma_points
+
+__all__ = [
+    "ExtendedKalmanFilter",
+    "Filter",
+    "KalmanFilter",
+    "NoFilter",
+    "SigmaPoints",
+    "StateSpaceModel",
+    "UnscentedKalmanFilter",
+    "check_covariance",
+    "ekf_predict",
+    "ekf_update",
+    "kalman_correct",
+    "linear_model",
+    "sigma_points",
+    "ukf_predict",
+    "ukf_update",
+    "unicycle_pose_model",
+    "unscented_transform",
+]

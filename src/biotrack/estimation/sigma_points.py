@@ -1,0 +1,56 @@
+"""Sigma points of the unscented transform (2.33-2.38): Julier's kappa points and the scaled points."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._jit import jit
+
+
+@dataclass(frozen=True)
+class SigmaPoints:
+    """2n+1 points: ``kind`` "julier" (kappa) or "merwe" (scaled: alpha, beta, kappa)."""
+
+    kind: str = "julier"
+    kappa: float = 1.0
+    alpha: float = 1e-3
+    beta: float = 2.0
+
+    def __post_init__(self):
+        if self.kind not in ("julier", "merwe"):
+            raise ValueError(f"filter.points must be 'julier' or 'merwe', got {self.kind!r}")
+        for name in ("kappa", "alpha", "beta"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"filter.{name} must be finite, got {getattr(self, name)!r}")
+        if not 0 < self.alpha <= 1:
+            raise ValueError(f"filter.alpha must be in (0, 1], got {self.alpha!r}")
+
+    def lam(self, n):
+        """The spread lambda: kappa for Julier's points, alpha^2 (n + kappa) - n for the scaled ones."""
+        return self.kappa if self.kind == "julier" else self.alpha**2 * (n + self.kappa) - n
+
+    def weights(self, n):
+        """Mean and covariance weights (Wm, Wc) and the scale n + lambda of the points (2.34, 2.36, 2.38)."""
+        lam = self.lam(n)
+        scale = n + lam
+        if not scale > 0:
+            raise ValueError(f"filter.kappa must make n + lambda > 0 (n = {n}), got n + lambda = {scale!r}")
+        Wm = np.full(2 * n + 1, 0.5 / scale)
+        Wc = Wm.copy()
+        Wm[0] = lam / scale
+        Wc[0] = Wm[0] + (0.0 if self.kind == "julier" else 1.0 - self.alpha**2 + self.beta)
+        return Wm, Wc, scale
+
+
+@jit
+def sigma_points(x, P, scale):
+    """Rows x, x + L_k, x - L_k, where L_k are the columns of chol(scale P) (2.33, 2.35, 2.37)."""
+    n = x.size
+    L = np.linalg.cholesky(scale * P)
+    X = np.empty((2 * n + 1, n))
+    X[0] = x
+    for k in range(n):
+        X[k + 1] = x + L[:, k]
+        X[n + k + 1] = x - L[:, k]
+    return X

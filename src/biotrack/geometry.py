@@ -1,0 +1,95 @@
+"""The one home of angle maths: wrapping, residuals and weighted means over states with angle components.
+
+Angles are wrapped into (-pi, pi]. A state's angle components are named by a boolean mask
+(``angles[i]`` is true when component ``i`` is an angle); for a pose ``(x, y, theta)`` the mask is
+``POSE_ANGLES``.
+"""
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+
+TWO_PI = 2.0 * math.pi
+
+POSE_ANGLES = np.array([False, False, True])
+"""Angle mask of a pose (x, y, theta)."""
+
+
+@jit
+def wrap_scalar(a):
+    """One angle wrapped into (-pi, pi]."""
+    r = (math.pi - a) % TWO_PI  # in [0, 2pi], Python's sign convention
+    if r >= TWO_PI:  # rounding of a tiny negative remainder
+        r -= TWO_PI
+    return math.pi - r
+
+
+@jit
+def _wrap_array(a):
+    flat = a.ravel()
+    out = np.empty(flat.size)
+    for i in range(flat.size):
+        out[i] = wrap_scalar(flat[i])
+    return out.reshape(a.shape)
+
+
+def wrap_angle(a):
+    """Angles of any shape wrapped into (-pi, pi]; a float for a scalar."""
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 0:
+        return wrap_scalar(float(arr))
+    return _wrap_array(np.ascontiguousarray(arr))
+
+
+@jit
+def residual(a, b, angles):
+    """a - b for two states, angle components wrapped; shape (n,)."""
+    d = a - b
+    for i in range(d.size):
+        if angles[i]:
+            d[i] = wrap_scalar(d[i])
+    return d
+
+
+@jit
+def weighted_mean(X, W, angles):
+    """Weighted mean of the rows of X (shape (k, n)) with weights W (k,), which may be negative.
+
+    Angle components use the circular mean about the first row,
+    theta_bar = wrap(theta_0 + sum_i W_i wrap(theta_i - theta_0)), which stays right with negative
+    weights and near +-pi (a mean of sines and cosines does not).
+    """
+    k, n = X.shape
+    mean = np.zeros(n)
+    for j in range(n):
+        if angles[j]:
+            ref = X[0, j]
+            s = 0.0
+            for i in range(k):
+                s += W[i] * wrap_scalar(X[i, j] - ref)
+            mean[j] = wrap_scalar(ref + s)
+        else:
+            s = 0.0
+            for i in range(k):
+                s += W[i] * X[i, j]
+            mean[j] = s
+    return mean
+
+
+@jit
+def add_wrapped(x, dx, angles):
+    """x + dx with angle components wrapped."""
+    out = x + dx
+    for i in range(out.size):
+        if angles[i]:
+            out[i] = wrap_scalar(out[i])
+    return out
+
+
+def pose_residual(a, b):
+    """Pose difference a - b of shape (..., 3) with the heading wrapped into (-pi, pi]."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d[..., 2] = wrap_angle(d[..., 2])
+    return d

@@ -1,0 +1,30 @@
+"""Process and measurement noise (3.13-3.14), seeded per run.
+
+Covariances are *variances* (the thesis's convention: Q = 1e-6 means a standard deviation of 1e-3).
+Run ``i`` of a simulation seeded with ``seed`` draws from ``SeedSequence(seed, spawn_key=(i,))``, the
+i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or in any batch.
+"""
+
+import numpy as np
+
+
+def covariance_sqrt(C):
+    """A matrix L with L L^T = C for a symmetric PSD C (Cholesky, or eigenvectors when C is singular)."""
+    try:
+        return np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        vals, vecs = np.linalg.eigh(C)
+        return vecs * np.sqrt(np.clip(vals, 0.0, None))
+
+
+def run_generator(seed, run):
+    """The random generator of run ``run`` for a simulation seeded with ``seed``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run,))))
+
+
+def standard_draws(seed, runs, steps, width=6):
+    """Standard normal draws of shape (len(runs), steps + 1, width), one generator per run.
+
+    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling.
+    """
+    return np.stack([run_generator(seed, int(r)).standard_normal((steps + 1, width)) for r in runs])

@@ -1,0 +1,359 @@
+"""Scenarios as data: a TOML file names the reference, start pose, controller, filter, noise and horizon.
+
+A scenario loads into frozen, validated records and writes back out unchanged. Every value is checked
+where it enters: an unknown key, a wrong type or a value out of range raises one ``ValueError`` that
+names the scenario, the dotted key and the rule. The thesis's experiments ship as files in
+``biotrack/scenarios`` and are loaded by name (``load_scenario("line-4")``).
+"""
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import tomli_w
+
+from .control import Backstepping, Bioinspired
+from .control.base import check_gains
+from .estimation import (
+    ExtendedKalmanFilter,
+    NoFilter,
+    SigmaPoints,
+    UnscentedKalmanFilter,
+    check_covariance,
+    unicycle_pose_model,
+)
+from .references import REFERENCE_TYPES, Reference
+from .robot import DifferentialDrive
+
+Number = float
+Covariance = Any  # a number (that variance on each axis), 3 variances, or a 3x3 matrix
+Vector3 = tuple
+
+
+def _check_value(key, value, kind):
+    """Check one value's type against its field's annotation; returns it as stored."""
+    if kind in (float, Number):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{key} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{key} must be finite, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{key} must be an integer, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{key} must be a string, got {value!r}")
+        return value
+    if kind is tuple:
+        if not isinstance(value, (list, tuple)) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
+            raise ValueError(f"{key} must be a list of numbers, got {value!r}")
+        if not all(math.isfinite(v) for v in value):
+            raise ValueError(f"{key} must be finite, got {value!r}")
+        return tuple(float(v) for v in value)
+    if kind is Covariance:
+        if isinstance(value, bool) or not isinstance(value, (int, float, list, tuple)):
+            raise ValueError(f"{key} must be a variance (number), a list of variances or a matrix, got {value!r}")
+        if isinstance(value, (list, tuple)):
+            flat = [v for row in value for v in (row if isinstance(row, (list, tuple)) else [row])]
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat):
+                raise ValueError(f"{key} must hold numbers only, got {value!r}")
+        return value
+    return value
+
+
+def _build(cls, data, section):
+    """A record of type cls from a TOML table, every key and type checked."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{section} must be a table, got {data!r}")
+    known = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    values = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ValueError(f"{section}.{key} is not a known key (known: {', '.join(sorted(known))})")
+        values[key] = _check_value(f"{section}.{key}", value, known[key].type)
+    try:
+        return cls(**values)
+    except TypeError as exc:  # a required key is missing
+        raise ValueError(f"{section}: {exc}") from None
+
+
+def _plain(value):
+    """A value as TOML can write it."""
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+def _table(record):
+    return {f.name: _plain(getattr(record, f.name)) for f in dataclasses.fields(record) if f.init and getattr(record, f.name) is not None}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """``controller``: which law and all its gains (each law reads the ones it uses)."""
+
+    type: str = "bioinspired"
+    C1: float = 1.0
+    C2: float = 4.0
+    C3: float = 3.0
+    A: float = 4.0
+    B: float = 3.0
+    D: float = 2.0
+    soft_start_tau: float = 0.5
+    TYPES: ClassVar[tuple] = ("backstepping", "bioinspired")
+
+    def __post_init__(self):
+        if self.type not in self.TYPES:
+            raise ValueError(f"controller.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
+        check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
+        self.build()
+
+    def build(self):
+        if self.type == "backstepping":
+            return Backstepping(C1=self.C1, C2=self.C2, C3=self.C3, soft_start_tau=self.soft_start_tau)
+        return Bioinspired(C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D, soft_start_tau=self.soft_start_tau)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``noise``: process noise Q added to the pose after each step and measurement noise R (3.13-3.14).
+
+    Both are covariances, i.e. variances: a number (that variance on x, y and theta), a list of three
+    variances, or a full 3x3 matrix.
+    """
+
+    Q: Covariance = 0.0
+    R: Covariance = 0.0
+
+    def __post_init__(self):
+        check_covariance("noise.Q", self.Q, 3)
+        check_covariance("noise.R", self.R, 3)
+
+    @property
+    def Q_matrix(self):
+        return check_covariance("noise.Q", self.Q, 3)
+
+    @property
+    def R_matrix(self):
+        return check_covariance("noise.R", self.R, 3)
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """``filter``: the estimator in the loop. Q, R and P0 default to the noise's Q and R (matched)."""
+
+    type: str = "none"
+    points: str = "julier"
+    kappa: float = 1.0
+    alpha: float = 1e-3
+    beta: float = 2.0
+    Q: Covariance = None
+    R: Covariance = None
+    P0: Covariance = None
+    TYPES: ClassVar[tuple] = ("none", "ekf", "ukf")
+
+    def __post_init__(self):
+        if self.type not in self.TYPES:
+            raise ValueError(f"filter.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
+        SigmaPoints(self.points, self.kappa, self.alpha, self.beta).weights(3)
+        for name in ("Q", "R", "P0"):
+            if getattr(self, name) is not None:
+                check_covariance(f"filter.{name}", getattr(self, name), 3)
+
+    def build(self, noise: NoiseConfig):
+        """The filter object, with noise's Q and R where this section gives none."""
+        Q = noise.Q if self.Q is None else self.Q
+        R = noise.R if self.R is None else self.R
+        if self.type == "none":
+            return NoFilter(R=check_covariance("noise.R", R, 3))
+        where = "filter.R" if self.R is not None else "filter.R (taken from noise.R)"
+        R = check_covariance(where, R, 3)
+        if np.linalg.eigvalsh(R).min() <= 0:
+            raise ValueError(f"{where} must be positive definite for the {self.type.upper()}")
+        model = unicycle_pose_model()
+        if self.type == "ekf":
+            return ExtendedKalmanFilter(model=model, Q=Q, R=R)
+        points = SigmaPoints(self.points, self.kappa, self.alpha, self.beta)
+        return UnscentedKalmanFilter(model=model, Q=Q, R=R, points=points)
+
+    def initial_covariance(self, noise: NoiseConfig):
+        """P0: given, or the measurement covariance (the filter starts from the first measurement)."""
+        if self.P0 is not None:
+            return check_covariance("filter.P0", self.P0, 3)
+        return check_covariance("noise.R", noise.R if self.R is None else self.R, 3)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """``robot``: wheel geometry (2.51-2.54) and the plant's integrator ("euler", the thesis, or "exact_arc")."""
+
+    wheel_radius: float = 0.05
+    track_width: float = 0.3
+    integrator: str = "euler"
+
+    def __post_init__(self):
+        self.drive
+        if self.integrator not in ("euler", "exact_arc"):
+            raise ValueError(f"robot.integrator must be 'euler' or 'exact_arc', got {self.integrator!r}")
+
+    @property
+    def drive(self):
+        return DifferentialDrive(self.wheel_radius, self.track_width)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment: reference, start pose [x, y, theta], horizon T and step dt (s), components, seed."""
+
+    name: str
+    reference: Reference
+    start: Vector3
+    T: float = 10.0
+    dt: float = 0.01
+    seed: int = 0
+    description: str = ""
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+
+    def __post_init__(self):
+        start = np.asarray(self.start, dtype=float)
+        if start.shape != (3,):
+            raise ValueError(f"start must be a pose [x, y, theta], got {self.start!r}")
+        if not np.all(np.isfinite(start)):
+            raise ValueError(f"start must be finite, got {self.start!r}")
+        object.__setattr__(self, "start", tuple(float(v) for v in start))
+        for name in ("T", "dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if self.dt > self.T:
+            raise ValueError(f"dt must not exceed T, got dt = {self.dt!r} and T = {self.T!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        self.filter.build(self.noise)
+
+    @property
+    def steps(self):
+        """Number of control steps, T / dt."""
+        return int(round(self.T / self.dt))
+
+    # ---- data in and out ---------------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, doc, source="<dict>"):
+        """Build from a TOML document; errors name ``source``, the dotted key and the rule."""
+        try:
+            return cls._from_dict(doc)
+        except ValueError as exc:
+            raise ValueError(f"scenario {source}: {exc}") from None
+
+    @classmethod
+    def _from_dict(cls, doc):
+        if not isinstance(doc, dict):
+            raise ValueError("a scenario must be a table")
+        doc = dict(doc)
+        sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig}
+        values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
+        ref = doc.pop("reference", None)
+        if not isinstance(ref, dict) or "type" not in ref:
+            raise ValueError(f"reference must be a table with a type ({', '.join(REFERENCE_TYPES)})")
+        ref = dict(ref)
+        kind = ref.pop("type")
+        if kind not in REFERENCE_TYPES:
+            raise ValueError(f"reference.type must be one of {', '.join(REFERENCE_TYPES)}, got {kind!r}")
+        values["reference"] = _build(REFERENCE_TYPES[kind], ref, "reference")
+        if "start" not in doc:
+            raise ValueError("start is required: the robot's pose [x, y, theta]")
+        top = {"name": str, "start": tuple, "T": float, "dt": float, "seed": int, "description": str}
+        for key, value in doc.items():
+            if key not in top:
+                known = sorted([*top, "reference", *sections])
+                raise ValueError(f"{key} is not a known key (known: {', '.join(known)})")
+            values[key] = _check_value(key, value, top[key])
+        values.setdefault("name", "scenario")
+        return cls(**values)
+
+    def to_dict(self):
+        """The TOML document of this scenario (``from_dict(to_dict())`` gives it back)."""
+        doc = {"name": self.name}
+        if self.description:
+            doc["description"] = self.description
+        doc.update(start=list(self.start), T=self.T, dt=self.dt, seed=self.seed)
+        doc["reference"] = {"type": self.reference.type, **_table(self.reference)}
+        for name in ("controller", "filter", "noise", "robot"):
+            doc[name] = _table(getattr(self, name))
+        return doc
+
+    def to_toml(self):
+        return tomli_w.dumps(self.to_dict())
+
+    def save(self, path):
+        Path(path).write_text(self.to_toml())
+
+    def with_overrides(self, overrides):
+        """A new scenario with dotted keys set, e.g. ``{"controller.type": "backstepping"}``."""
+        return Scenario.from_dict(apply_overrides(self.to_dict(), overrides), source=repr(self.name))
+
+
+def apply_overrides(doc, overrides):
+    """A copy of the document with each dotted key set to its value."""
+    doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in doc.items()}
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if not all(parts):
+            raise ValueError(f"--set: {key!r} is not a dotted key")
+        table = doc
+        for part in parts[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise ValueError(f"--set: {key!r}: {part} is not a table")
+        table[parts[-1]] = value
+    return doc
+
+
+def parse_value(text):
+    """A ``--set`` value: a TOML value (number, list, true/false, quoted string) or else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def shipped_scenarios():
+    """Names of the scenarios shipped with biotrack (the thesis's experiments)."""
+    folder = resources.files("biotrack") / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path, overrides=None):
+    """A shipped scenario by name (see ``shipped_scenarios()``) or a TOML file by path."""
+    if isinstance(name_or_path, Scenario):
+        return name_or_path.with_overrides(overrides) if overrides else name_or_path
+    text = str(name_or_path)
+    shipped = resources.files("biotrack") / "scenarios" / f"{text}.toml"
+    if shipped.is_file():
+        source, content = repr(text), shipped.read_text()
+    elif Path(text).is_file():
+        source, content = f"file '{text}'", Path(text).read_text()
+    else:
+        raise ValueError(f"scenario {text!r}: no such shipped scenario ({', '.join(shipped_scenarios())}) or file")
+    try:
+        doc = tomllib.loads(content)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"scenario {source}: not valid TOML: {exc}") from None
+    if overrides:
+        doc = apply_overrides(doc, overrides)
+    return Scenario.from_dict(doc, source=source)

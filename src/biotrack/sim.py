@@ -1,0 +1,106 @@
+"""The closed loop of Fig. 3.1, batched over runs.
+
+At each step k: the controller sees the error between the reference P_d(t_k) and the estimate (or the
+raw measurement without a filter) and commands (v_k, w_k); the plant moves by the unicycle step and
+takes process noise lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+1} (3.14); the filter
+predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement z_0
+with covariance P0.
+"""
+
+import numpy as np
+
+from .geometry import wrap_angle
+from .noise import covariance_sqrt, standard_draws
+from .results import SimResult
+from .robot import step as unicycle_step
+from .robot import tracking_error
+from .scenario import Scenario, load_scenario
+
+
+def _scaled(draws, L):
+    """draws @ L^T, elementwise so that each run's numbers do not depend on the batch."""
+    return sum(draws[..., j : j + 1] * L[:, j] for j in range(L.shape[1]))
+
+
+def _add_noise(pose, noise):
+    out = pose + noise
+    out[..., 2] = wrap_angle(out[..., 2])
+    return out
+
+
+def _run_ids(runs):
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 1:
+            raise ValueError(f"runs must be >= 1, got {runs}")
+        return np.arange(runs)
+    ids = np.asarray(runs)
+    if ids.ndim != 1 or ids.size == 0 or not np.issubdtype(ids.dtype, np.integer) or np.any(ids < 0):
+        raise ValueError(f"runs must be a count >= 1 or a list of run indices >= 0, got {runs!r}")
+    return ids
+
+
+def simulate(scenario, runs=1, seed=None) -> SimResult:
+    """Simulate a scenario (a ``Scenario``, a shipped name or a file) for a batch of runs.
+
+    ``runs`` is a count or a list of run indices: run i gives the same numbers alone as in any batch.
+    ``seed`` defaults to the scenario's seed.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    ids = _run_ids(runs)
+    seed = sc.seed if seed is None else seed
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    n, steps, dt = ids.size, sc.steps, sc.dt
+    time = np.arange(steps + 1) * dt
+    ref = sc.reference.sample(time)
+    controller = sc.controller.build()
+    filt = sc.filter.build(sc.noise)
+    exact_arc = sc.robot.integrator == "exact_arc"
+
+    draws = standard_draws(int(seed), ids, steps)
+    process = _scaled(draws[..., :3], covariance_sqrt(sc.noise.Q_matrix))
+    sensor = _scaled(draws[..., 3:], covariance_sqrt(sc.noise.R_matrix))
+
+    pose = np.empty((n, steps + 1, 3))
+    meas = np.empty_like(pose)
+    est = np.empty_like(pose)
+    cov = np.empty((n, steps + 1, 3, 3))
+    v = np.empty((n, steps))
+    w = np.empty((n, steps))
+    v_s = np.empty((n, steps)) if controller.state_size else None
+
+    pose[:, 0] = sc.start
+    meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
+    x = meas[:, 0].copy()
+    P = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3)).copy()
+    est[:, 0], cov[:, 0] = x, P
+    state = controller.initial_state(n)
+    for k in range(steps):
+        error = tracking_error(ref.pose[k], x)
+        v[:, k], w[:, k], state = controller.command(time[k], error, ref.v_d[k], ref.w_d[k], state, dt)
+        if v_s is not None:
+            v_s[:, k] = state[:, 0]
+        pose[:, k + 1] = _add_noise(unicycle_step(pose[:, k], v[:, k], w[:, k], dt, exact_arc), process[:, k])
+        meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
+        x, P = filt.predict(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
+        x, P = filt.update(x, P, meas[:, k + 1])
+        est[:, k + 1], cov[:, k + 1] = x, P
+
+    wheels = np.stack(sc.robot.drive.wheel_speeds(v, w), axis=-1)
+    return SimResult(
+        scenario=sc.to_dict(),
+        seed=int(seed),
+        run_ids=ids,
+        time=time,
+        reference=ref.pose,
+        v_d=ref.v_d,
+        w_d=ref.w_d,
+        true_pose=pose,
+        measurement=meas,
+        estimate=est,
+        covariance=cov,
+        v=v,
+        w=w,
+        wheel_speeds=wheels,
+        v_s=v_s,
+    )

@@ -1,0 +1,81 @@
+"""The online API: one robot, one measurement at a time, for a real control loop.
+
+``Tracker.step(t, z)`` runs the same filter and controller kernels as ``simulate``: predict with the
+previous command over the time since the previous call, update with z, then command (v, w) from the
+error to the reference at t. Fed the measurements of a simulated run, it gives that run's commands.
+"""
+
+import math
+
+import numpy as np
+
+from .estimation import NoFilter
+from .robot import tracking_error
+from .scenario import Scenario, load_scenario
+
+
+class Tracker:
+    """Filter and controller for one robot; ``estimate`` and ``covariance`` hold the filter's state.
+
+    ``dt`` is the nominal control period (s): the controller's internal states (the shunting neuron)
+    integrate over it, while the filter predicts over the time that actually passed between calls.
+    """
+
+    def __init__(self, reference, controller, filter=None, P0=None, dt=0.01):
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        self.dt = float(dt)
+        self.reference = reference
+        self.controller = controller
+        self.filter = filter if filter is not None else NoFilter()
+        n = 3
+        self._P0 = np.zeros((n, n)) if P0 is None else np.asarray(P0, dtype=float).reshape(n, n)
+        self.reset()
+
+    @classmethod
+    def from_scenario(cls, scenario):
+        """A tracker with the scenario's reference, controller, filter and initial covariance."""
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt)
+
+    def reset(self):
+        """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
+        self._x = None
+        self._P = self._P0[None].copy()
+        self._t = None
+        self._u = None
+        self._state = self.controller.initial_state(1)
+
+    @property
+    def estimate(self):
+        """The filter's pose estimate (x, y, theta), or None before the first step."""
+        return None if self._x is None else self._x[0].copy()
+
+    @property
+    def covariance(self):
+        return self._P[0].copy()
+
+    def step(self, t, z):
+        """Filter the measurement z = (x, y, theta) taken at time t (s) and return the command (v, w)."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t!r}")
+        z = np.asarray(z, dtype=float)
+        if z.shape != (3,):
+            raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"z must be finite, got {z.tolist()}")
+        if self._x is None:
+            self._x = z[None].copy()
+        else:
+            dt = t - self._t
+            if not dt > 0:
+                raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
+            x, P = self.filter.predict(self._x, self._P, self._u, dt)
+            self._x, self._P = self.filter.update(x, P, z[None])
+        ref = self.reference.sample(np.array([t]))
+        error = tracking_error(ref.pose, self._x)
+        v, w, self._state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
+        self._t = t
+        self._u = np.array([[v[0], w[0]]])
+        return float(v[0]), float(w[0])
