@@ -176,7 +176,7 @@ class FilterConfig:
         Q = noise.Q if self.Q is None else self.Q
         R = noise.R if self.R is None else self.R
         if self.type == "none":
-            return NoFilter(R=check_covariance("noise.R", R, 3))
+            return NoFilter()
         where = "filter.R" if self.R is not None else "filter.R (taken from noise.R)"
         R = check_covariance(where, R, 3)
         if np.linalg.eigvalsh(R).min() <= 0:
@@ -203,7 +203,7 @@ class RobotConfig:
     integrator: str = "euler"
 
     def __post_init__(self):
-        self.drive
+        DifferentialDrive(self.wheel_radius, self.track_width)  # checks the geometry
         if self.integrator not in ("euler", "exact_arc"):
             raise ValueError(f"robot.integrator must be 'euler' or 'exact_arc', got {self.integrator!r}")
 

@@ -67,7 +67,8 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     cov = np.empty((n, steps + 1, 3, 3))
     v = np.empty((n, steps))
     w = np.empty((n, steps))
-    v_s = np.empty((n, steps)) if controller.state_size else None
+    v_s_index = controller.state_names.index("v_s") if "v_s" in controller.state_names else None
+    v_s = None if v_s_index is None else np.empty((n, steps))
 
     pose[:, 0] = sc.start
     meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
@@ -79,7 +80,7 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         error = tracking_error(ref.pose[k], x)
         v[:, k], w[:, k], state = controller.command(time[k], error, ref.v_d[k], ref.w_d[k], state, dt)
         if v_s is not None:
-            v_s[:, k] = state[:, 0]
+            v_s[:, k] = state[:, v_s_index]
         pose[:, k + 1] = _add_noise(unicycle_step(pose[:, k], v[:, k], w[:, k], dt, exact_arc), process[:, k])
         meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
         x, P = filt.predict(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)

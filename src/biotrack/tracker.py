@@ -28,8 +28,9 @@ class Tracker:
         self.reference = reference
         self.controller = controller
         self.filter = filter if filter is not None else NoFilter()
-        n = 3
-        self._P0 = np.zeros((n, n)) if P0 is None else np.asarray(P0, dtype=float).reshape(n, n)
+        if P0 is None:  # the filter starts from the first measurement, so from its covariance
+            P0 = getattr(self.filter, "R", None)
+        self._P0 = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float).reshape(3, 3)
         self.reset()
 
     @classmethod

@@ -32,12 +32,13 @@ def check_nonnegative(owner, **values):
 class Controller:
     """A tracking law u = (v, w) from the body-frame error, batched over runs.
 
-    ``state_size`` is the number of internal states a robot carries (the shunting neuron's v_s for the
-    bioinspired law, none for backstepping); the state is an array of shape (runs, state_size) that
-    ``command`` returns anew and never modifies in place.
+    ``state_size`` is the number of internal states a robot carries, named by ``state_names`` (the
+    shunting neuron's "v_s" for the bioinspired law, none for backstepping); the state is an array of
+    shape (runs, state_size) that ``command`` returns anew and never modifies in place.
     """
 
     state_size = 0
+    state_names = ()
     soft_start_tau = 0.0
 
     def initial_state(self, runs):

@@ -58,6 +58,7 @@ class Bioinspired(Controller):
     D: float = 2.0
     soft_start_tau: float = 0.0
     state_size = 1
+    state_names = ("v_s",)
 
     def __post_init__(self):
         check_gains("controller", C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)

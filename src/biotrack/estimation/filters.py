@@ -239,8 +239,6 @@ class UnscentedKalmanFilter(Filter):
 class NoFilter:
     """No estimation: the controller sees the raw measurement (which must be the full state)."""
 
-    R: np.ndarray = None
-
     def predict(self, x, P, u, dt):
         return x, P
 
