@@ -103,3 +103,30 @@ def test_kf_ekf_ukf_agree_on_a_linear_gaussian_model_and_match_filterpy(rng):
 def test_the_kf_refuses_a_nonlinear_model():
     with pytest.raises(ValueError, match="linear"):
         KalmanFilter(Q=1e-6, R=1e-4)
+
+
+def test_a_users_own_model_in_plain_python_runs_through_the_same_kernels():
+    """f and h written by a user as plain Python functions are compiled and give the built-in's numbers."""
+    from biotrack.estimation import StateSpaceModel, unicycle_pose_model
+
+    def f(x, u, dt, params):
+        out = x.copy()
+        out[0] += u[0] * dt * np.cos(x[2])
+        out[1] += u[0] * dt * np.sin(x[2])
+        out[2] = (x[2] + u[1] * dt + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+    def h(x, params):
+        return x.copy()
+
+    mine = StateSpaceModel(f=f, h=h, n=3, m=3, nu=2, state_angles=[False, False, True], meas_angles=[False, False, True])
+    ours = UnscentedKalmanFilter(model=unicycle_pose_model(), Q=1e-6, R=1e-4)
+    theirs = UnscentedKalmanFilter(model=mine, Q=1e-6, R=1e-4)
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(4, 3))
+    P = np.broadcast_to(1e-3 * np.eye(3), (4, 3, 3)).copy()
+    u = rng.normal(size=(4, 2))
+    a = ours.update(*ours.predict(x, P, u, 0.01), x + 0.01)
+    b = theirs.update(*theirs.predict(x, P, u, 0.01), x + 0.01)
+    np.testing.assert_allclose(a[0], b[0], atol=1e-12)
+    np.testing.assert_allclose(a[1], b[1], atol=1e-15)
