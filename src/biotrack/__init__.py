@@ -4,6 +4,7 @@ The thesis's system: a bioinspired backstepping controller (a Grossberg shunting
 backstepping's C1 e_X) with a Kalman filter in the loop. Start with ``simulate("line-4")``.
 """
 
+from .estimation.health import StepStatus
 from .metrics import Metrics
 from .results import SimResult
 from .scenario import Scenario, load_scenario, shipped_scenarios
@@ -12,4 +13,4 @@ from .tracker import Tracker
 
 __version__ = "0.1.0"
 
-__all__ = ["Metrics", "Scenario", "SimResult", "load_scenario", "shipped_scenarios", "simulate", "Tracker", "__version__"]
+__all__ = ["Metrics", "Scenario", "SimResult", "StepStatus", "load_scenario", "shipped_scenarios", "simulate", "Tracker", "__version__"]

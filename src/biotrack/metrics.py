@@ -18,12 +18,13 @@ def _from_rest(u, dt):
 
 
 def _position_rmse(a, b):
-    return np.sqrt(np.mean(np.sum((a[..., :2] - b[..., :2]) ** 2, axis=-1), axis=1))
+    """Over the steps where both are finite (a dropped measurement is NaN)."""
+    return np.sqrt(np.nanmean(np.sum((a[..., :2] - b[..., :2]) ** 2, axis=-1), axis=1))
 
 
 def _heading_rmse(a, b):
-    d = wrap_angle(a[..., 2] - b[..., 2])
-    return np.sqrt(np.mean(d**2, axis=1))
+    d = np.asarray(wrap_angle(a[..., 2] - b[..., 2]))
+    return np.sqrt(np.nanmean(d**2, axis=1))
 
 
 METRICS = {
@@ -38,6 +39,11 @@ METRICS = {
     "measurement_rmse": lambda r: _position_rmse(r.measurement, r.true_pose),
     "measurement_heading_rmse": lambda r: _heading_rmse(r.measurement, r.true_pose),
     "command_roughness": lambda r: np.std(np.diff(r.v, axis=1) / r.dt, axis=1),
+    "measurements_used": lambda r: r.status_counts()["used"],
+    "measurements_partial": lambda r: r.status_counts()["partial"],
+    "measurements_missing": lambda r: r.status_counts()["missing"],
+    "measurements_rejected": lambda r: r.status_counts()["rejected"],
+    "covariance_repaired": lambda r: r.status_counts()["repaired"],
 }
 """Each metric's name and its per-run value; positions in metres, speeds in m/s, headings in rad."""
 
@@ -53,6 +59,11 @@ UNITS = {
     "measurement_rmse": "m",
     "measurement_heading_rmse": "rad",
     "command_roughness": "m/s²",
+    "measurements_used": "steps",
+    "measurements_partial": "steps",
+    "measurements_missing": "steps",
+    "measurements_rejected": "steps",
+    "covariance_repaired": "steps",
 }
 
 

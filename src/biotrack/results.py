@@ -16,6 +16,9 @@ class SimResult:
     Poses have shape (runs, steps + 1, 3) at the times ``time`` (steps + 1,); commands, wheel speeds
     and the shunting state v_s have one entry per control step (runs, steps[, 2]). ``v_s`` is None
     for a controller without a shunting neuron. ``covariance`` is the filter's P, (runs, steps + 1, 3, 3).
+``measurement_status`` (runs, steps + 1), int8, holds the ``StepStatus`` flags of each filter step
+(what was done with that measurement: used, partial, missing, rejected, plus repaired); the first
+measurement, which starts the filter, is "used".
     """
 
     scenario: dict
@@ -33,6 +36,7 @@ class SimResult:
     w: np.ndarray
     wheel_speeds: np.ndarray
     v_s: np.ndarray | None = None
+    measurement_status: np.ndarray | None = None
 
     @property
     def name(self):
@@ -49,6 +53,15 @@ class SimResult:
     @property
     def dt(self):
         return float(self.time[1] - self.time[0])
+
+    def status_counts(self):
+        """{"used": (runs,), "partial": ..., "missing", "rejected", "repaired"}: steps with each status."""
+        from .estimation.health import STATUS_NAMES
+
+        status = self.measurement_status
+        if status is None:
+            status = np.full((self.runs, self.steps + 1), int(STATUS_NAMES["used"]), dtype=np.int8)
+        return {name: np.count_nonzero(status & int(flag), axis=1) for name, flag in STATUS_NAMES.items()}
 
     def metrics(self):
         """Per-run and summary metrics (``biotrack.metrics``)."""
@@ -98,4 +111,6 @@ class SimResult:
         cols["wheel_left"], cols["wheel_right"] = pad(self.wheel_speeds[..., 0]), pad(self.wheel_speeds[..., 1])
         if self.v_s is not None:
             cols["v_s"] = pad(self.v_s)
+        if self.measurement_status is not None:
+            cols["status"] = self.measurement_status.ravel()
         return pd.DataFrame(cols)

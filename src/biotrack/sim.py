@@ -4,11 +4,12 @@ At each step k: the controller sees the error between the reference P_d(t_k) and
 raw measurement without a filter) and commands (v_k, w_k); the plant moves by the unicycle step and
 takes process noise lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+1} (3.14); the filter
 predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement z_0
-with covariance P0.
+with covariance P0. Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
 """
 
 import numpy as np
 
+from .estimation.health import StepStatus
 from .geometry import wrap_angle
 from .noise import covariance_sqrt, standard_draws
 from .results import SimResult
@@ -69,12 +70,13 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     w = np.empty((n, steps))
     v_s_index = controller.state_names.index("v_s") if "v_s" in controller.state_names else None
     v_s = None if v_s_index is None else np.empty((n, steps))
+    status = np.empty((n, steps + 1), dtype=np.int8)
 
     pose[:, 0] = sc.start
     meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
     x = meas[:, 0].copy()
     P = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3)).copy()
-    est[:, 0], cov[:, 0] = x, P
+    est[:, 0], cov[:, 0], status[:, 0] = x, P, StepStatus.USED
     state = controller.initial_state(n)
     for k in range(steps):
         error = tracking_error(ref.pose[k], x)
@@ -83,9 +85,9 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
             v_s[:, k] = state[:, v_s_index]
         pose[:, k + 1] = _add_noise(unicycle_step(pose[:, k], v[:, k], w[:, k], dt, exact_arc), process[:, k])
         meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
-        x, P = filt.predict(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
-        x, P = filt.update(x, P, meas[:, k + 1])
-        est[:, k + 1], cov[:, k + 1] = x, P
+        x, P, predicted = filt.predict_with_status(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
+        x, P, updated = filt.update_with_status(x, P, meas[:, k + 1])
+        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = x, P, predicted | updated
 
     wheels = np.stack(sc.robot.drive.wheel_speeds(v, w), axis=-1)
     return SimResult(
@@ -104,4 +106,5 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         w=w,
         wheel_speeds=wheels,
         v_s=v_s,
+        measurement_status=status,
     )

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from .estimation import NoFilter
+from .estimation.health import StepStatus
 from .robot import tracking_error
 from .scenario import Scenario, load_scenario
 
@@ -46,6 +47,12 @@ class Tracker:
         self._t = None
         self._u = None
         self._state = self.controller.initial_state(1)
+        self._status = None
+
+    @property
+    def status(self):
+        """The ``StepStatus`` of the last step (None before the first)."""
+        return self._status
 
     @property
     def estimate(self):
@@ -57,23 +64,31 @@ class Tracker:
         return self._P[0].copy()
 
     def step(self, t, z):
-        """Filter the measurement z = (x, y, theta) taken at time t (s) and return the command (v, w)."""
+        """Filter the measurement z = (x, y, theta) taken at time t (s) and return the command (v, w).
+
+        A NaN or infinite component of z is left out of the update (an all-NaN z: predict only), as in
+        ``simulate``; ``status`` tells what was done. Until the first whole pose arrives, the
+        command is (0, 0).
+        """
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
         z = np.asarray(z, dtype=float)
         if z.shape != (3,):
             raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
-        if not np.all(np.isfinite(z)):
-            raise ValueError(f"z must be finite, got {z.tolist()}")
         if self._x is None:
+            if not np.all(np.isfinite(z)):  # nothing to start from: stay at rest until a whole pose arrives
+                self._status = StepStatus.MISSING
+                return 0.0, 0.0
             self._x = z[None].copy()
+            self._status = StepStatus.USED
         else:
             dt = t - self._t
             if not dt > 0:
                 raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
-            x, P = self.filter.predict(self._x, self._P, self._u, dt)
-            self._x, self._P = self.filter.update(x, P, z[None])
+            x, P, predicted = self.filter.predict_with_status(self._x, self._P, self._u, dt)
+            self._x, self._P, updated = self.filter.update_with_status(x, P, z[None])
+            self._status = StepStatus(int(predicted[0] | updated[0]))
         ref = self.reference.sample(np.array([t]))
         error = tracking_error(ref.pose, self._x)
         v, w, self._state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)

@@ -13,11 +13,15 @@ from .filters import (
     ukf_update,
     unscented_transform,
 )
+from .health import BadCovarianceError, CovarianceRepairWarning, StepStatus
 from .kalman import kalman_correct
 from .models import StateSpaceModel, linear_model, unicycle_pose_model
 from .sigma_points import SigmaPoints, sigma_points
 
 __all__ = [
+    "BadCovarianceError",
+    "CovarianceRepairWarning",
+    "StepStatus",
     "ExtendedKalmanFilter",
     "Filter",
     "KalmanFilter",

@@ -24,11 +24,23 @@ from .._jit import (
     vec,
 )
 from ..geometry import residual, weighted_mean
-from .kalman import kalman_correct, linear_predict
+from .health import (
+    MISSING,
+    PARTIAL,
+    USED,
+    check_bad_covariance,
+    covariance_health,
+    finite_components,
+    take_block,
+    take_rows,
+)
+from .kalman import gated_correct, linear_predict
 from .models import StateSpaceModel, linear_f, unicycle_pose_model
 from .sigma_points import SigmaPoints, sigma_points
 
 # ---- one robot -------------------------------------------------------------------------------
+# Each step returns (x, P, status) with the codes of ``health``: a predict's status is 0 or REPAIRED;
+# an update's says what was done with z (USED, PARTIAL, MISSING, REJECTED), plus REPAIRED.
 
 
 @jit
@@ -36,15 +48,20 @@ def ekf_predict(x, P, u, dt, model_f, model_F, params, Q):
     """x = f(x, u) (2.24), P = F P F^T + Q with F = df/dx at the prior (2.25-2.27)."""
     F = model_F(x, u, dt, params)
     _, P_new = linear_predict(x, P, F, np.zeros(x.size), Q)
-    return model_f(x, u, dt, params), P_new
+    P_new, repaired = covariance_health(P_new)
+    return model_f(x, u, dt, params), P_new, repaired
 
 
 @jit
-def ekf_update(x, P, z, model_h, model_H, params, R, x_angles, z_angles):
-    """Correction with H = dh/dx at the prior (2.28-2.32)."""
-    H = model_H(x, params)
-    y = residual(z, model_h(x, params), z_angles)
-    return kalman_correct(x, P, y, H @ P @ H.T + R, P @ H.T, x_angles)
+def ekf_update(x, P, z, model_h, model_H, params, R, x_angles, z_angles, gate):
+    """Correction with H = dh/dx at the prior (2.28-2.32), from the finite components of z, gated."""
+    ok = finite_components(z)
+    if ok.size == 0:
+        return x.copy(), P.copy(), MISSING
+    H = take_rows(model_H(x, params), ok)
+    y = take_rows(residual(z, model_h(x, params), z_angles), ok)
+    PHt = P @ H.T
+    return gated_correct(x, P, y, H @ PHt + take_block(R, ok), PHt, x_angles, gate, z.size)
 
 
 @jit
@@ -61,63 +78,76 @@ def unscented_transform(Y, Wm, Wc, noise, angles):
 @jit
 def ukf_predict(x, P, u, dt, model_f, params, Q, Wm, Wc, scale, angles):
     """Propagate the sigma points of (x, P) through f (2.39) and take their transform (2.40-2.41)."""
+    P, repaired_in = covariance_health(P)
     X = sigma_points(x, P, scale)
     Y = np.empty_like(X)
     for i in range(X.shape[0]):
         Y[i] = model_f(X[i], u, dt, params)
-    return unscented_transform(Y, Wm, Wc, Q, angles)
+    x_new, P_new = unscented_transform(Y, Wm, Wc, Q, angles)
+    P_new, repaired = covariance_health(P_new)
+    return x_new, P_new, repaired_in | repaired
 
 
 @jit
-def ukf_update(x, P, z, model_h, params, R, Wm, Wc, scale, x_angles, z_angles):
+def ukf_update(x, P, z, model_h, params, R, Wm, Wc, scale, x_angles, z_angles, gate):
     """Correction (2.42-2.48) from sigma points drawn anew from the predicted (x, P), as filterpy does.
 
-    Drawing them anew makes the UKF exact on linear models.
+    Drawing them anew makes the UKF exact on linear models. Only the finite components of z are used
+    (the matching outputs of h and block of R), and the gate may refuse the measurement.
     """
+    P, repaired_in = covariance_health(P)
+    ok = finite_components(z)
+    if ok.size == 0:
+        return x.copy(), P, MISSING | repaired_in
     X = sigma_points(x, P, scale)
-    Z = np.empty((X.shape[0], z.size))
+    Z = np.empty((X.shape[0], ok.size))
     for i in range(X.shape[0]):
-        Z[i] = model_h(X[i], params)
-    z_hat, S = unscented_transform(Z, Wm, Wc, R, z_angles)
-    Pxz = np.zeros((x.size, z.size))
+        Z[i] = take_rows(model_h(X[i], params), ok)
+    angles = take_rows(z_angles, ok)
+    z_hat, S = unscented_transform(Z, Wm, Wc, take_block(R, ok), angles)
+    Pxz = np.zeros((x.size, ok.size))
     for i in range(X.shape[0]):
-        Pxz += Wc[i] * np.outer(residual(X[i], x, x_angles), residual(Z[i], z_hat, z_angles))
-    return kalman_correct(x, P, residual(z, z_hat, z_angles), S, Pxz, x_angles)
+        Pxz += Wc[i] * np.outer(residual(X[i], x, x_angles), residual(Z[i], z_hat, angles))
+    y = residual(take_rows(z, ok), z_hat, angles)
+    x_new, P_new, status = gated_correct(x, P, y, S, Pxz, x_angles, gate, z.size)
+    return x_new, P_new, status | repaired_in
 
 
 # ---- batches of robots -----------------------------------------------------------------------
 
+flags = types.int8[::1]
 
-@kernel(types.Tuple((mat, mats))(mat, mats, mat, types.float64, PROCESS_FN, PROCESS_JACOBIAN_FN, vec, mat))
+
+@kernel(types.Tuple((mat, mats, flags))(mat, mats, mat, types.float64, PROCESS_FN, PROCESS_JACOBIAN_FN, vec, mat))
 def _ekf_predict_batch(x, P, u, dt, f, F, params, Q):
-    x_new, P_new = np.empty_like(x), np.empty_like(P)
+    x_new, P_new, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        x_new[i], P_new[i] = ekf_predict(x[i], P[i], u[i], dt, f, F, params, Q)
-    return x_new, P_new
+        x_new[i], P_new[i], status[i] = ekf_predict(x[i], P[i], u[i], dt, f, F, params, Q)
+    return x_new, P_new, status
 
 
-@kernel(types.Tuple((mat, mats))(mat, mats, mat, MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN, vec, mat, mask, mask))
-def _ekf_update_batch(x, P, z, h, H, params, R, x_angles, z_angles):
-    x_new, P_new = np.empty_like(x), np.empty_like(P)
+@kernel(types.Tuple((mat, mats, flags))(mat, mats, mat, MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN, vec, mat, mask, mask, vec))
+def _ekf_update_batch(x, P, z, h, H, params, R, x_angles, z_angles, gate):
+    x_new, P_new, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        x_new[i], P_new[i] = ekf_update(x[i], P[i], z[i], h, H, params, R, x_angles, z_angles)
-    return x_new, P_new
+        x_new[i], P_new[i], status[i] = ekf_update(x[i], P[i], z[i], h, H, params, R, x_angles, z_angles, gate)
+    return x_new, P_new, status
 
 
-@kernel(types.Tuple((mat, mats))(mat, mats, mat, types.float64, PROCESS_FN, vec, mat, vec, vec, types.float64, mask))
+@kernel(types.Tuple((mat, mats, flags))(mat, mats, mat, types.float64, PROCESS_FN, vec, mat, vec, vec, types.float64, mask))
 def _ukf_predict_batch(x, P, u, dt, f, params, Q, Wm, Wc, scale, angles):
-    x_new, P_new = np.empty_like(x), np.empty_like(P)
+    x_new, P_new, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        x_new[i], P_new[i] = ukf_predict(x[i], P[i], u[i], dt, f, params, Q, Wm, Wc, scale, angles)
-    return x_new, P_new
+        x_new[i], P_new[i], status[i] = ukf_predict(x[i], P[i], u[i], dt, f, params, Q, Wm, Wc, scale, angles)
+    return x_new, P_new, status
 
 
-@kernel(types.Tuple((mat, mats))(mat, mats, mat, MEASUREMENT_FN, vec, mat, vec, vec, types.float64, mask, mask))
-def _ukf_update_batch(x, P, z, h, params, R, Wm, Wc, scale, x_angles, z_angles):
-    x_new, P_new = np.empty_like(x), np.empty_like(P)
+@kernel(types.Tuple((mat, mats, flags))(mat, mats, mat, MEASUREMENT_FN, vec, mat, vec, vec, types.float64, mask, mask, vec))
+def _ukf_update_batch(x, P, z, h, params, R, Wm, Wc, scale, x_angles, z_angles, gate):
+    x_new, P_new, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        x_new[i], P_new[i] = ukf_update(x[i], P[i], z[i], h, params, R, Wm, Wc, scale, x_angles, z_angles)
-    return x_new, P_new
+        x_new[i], P_new[i], status[i] = ukf_update(x[i], P[i], z[i], h, params, R, Wm, Wc, scale, x_angles, z_angles, gate)
+    return x_new, P_new, status
 
 
 # ---- the interface ---------------------------------------------------------------------------
@@ -156,13 +186,37 @@ def _batch(name, value, shape):
     return arr
 
 
+ON_BAD_COVARIANCE = ("repair", "raise")
+
+
+def gate_thresholds(probability, m):
+    """chi-square quantiles for 0..m measured components (index k: k components); inf without a gate."""
+    gate = np.full(m + 1, np.inf)
+    if probability is not None:
+        from scipy.stats import chi2
+
+        gate[1:] = chi2.ppf(probability, np.arange(1, m + 1))
+    return gate
+
+
 @dataclass(frozen=True)
 class Filter:
-    """Common part of the model-based filters: the model and its process and measurement covariances."""
+    """Common part of the model-based filters: the model, its covariances and what to do with bad data.
+
+    ``gate_probability`` (None: no gate) turns on the chi-square outlier gate: a measurement whose NIS
+    exceeds the chi-square quantile of that probability for the number of finite components is refused.
+    ``on_bad_covariance`` says what happens when P loses its Cholesky factor: "repair" (and warn) or
+    "raise" (``BadCovarianceError``).
+
+    ``predict`` and ``update`` return (x, P); ``predict_with_status`` and ``update_with_status`` also
+    return each run's status code (``StepStatus``, int8 of shape (runs,)).
+    """
 
     model: StateSpaceModel = field(default_factory=unicycle_pose_model)
     Q: np.ndarray = None
     R: np.ndarray = None
+    gate_probability: float = None
+    on_bad_covariance: str = "repair"
 
     def __post_init__(self):
         m = self.model
@@ -170,15 +224,34 @@ class Filter:
         if self.R is None:
             raise ValueError("filter.R is required: the measurement covariance")
         object.__setattr__(self, "R", check_covariance("filter.R", self.R, m.m, allow_singular=False))
+        p = self.gate_probability
+        if p is not None and not (isinstance(p, (int, float)) and not isinstance(p, bool) and 0 < p < 1):
+            raise ValueError(f"filter.gate_probability must be a probability in (0, 1), got {p!r}")
+        if self.on_bad_covariance not in ON_BAD_COVARIANCE:
+            raise ValueError(f"filter.on_bad_covariance must be 'repair' or 'raise', got {self.on_bad_covariance!r}")
+        object.__setattr__(self, "_gate", gate_thresholds(p, m.m))
 
     def _inputs(self, x, P, u=None, z=None):
         m = self.model
         out = [_batch("x", x, (m.n,)), _batch("P", P, (m.n, m.n))]
+        if not (np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1]))):
+            raise ValueError("x and P must be finite")
         if u is not None:
             out.append(_batch("u", u, (m.nu,)))
         if z is not None:
             out.append(_batch("z", z, (m.m,)))
         return out
+
+    def _checked(self, step, where):
+        check_bad_covariance(step[2], self.on_bad_covariance, where)
+        return step
+
+    def predict(self, x, P, u, dt):
+        return self.predict_with_status(x, P, u, dt)[:2]
+
+    def update(self, x, P, z):
+        """Correct with z (runs, m); non-finite components are left out, an all-NaN row is predict only."""
+        return self.update_with_status(x, P, z)[:2]
 
 
 @dataclass(frozen=True)
@@ -190,14 +263,16 @@ class KalmanFilter(Filter):
         if type(self) is KalmanFilter and self.model.f is not linear_f:
             raise ValueError("filter: the KF is for linear models (biotrack.estimation.linear_model); use the EKF or UKF")
 
-    def predict(self, x, P, u, dt):
+    def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
-        return _ekf_predict_batch(x, P, u, float(dt), self.model.f, self.model.F, self.model.params, self.Q)
+        m = self.model
+        return self._checked(_ekf_predict_batch(x, P, u, float(dt), m.f, m.F, m.params, self.Q), "filter predict")
 
-    def update(self, x, P, z):
+    def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        return _ekf_update_batch(x, P, z, m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles)
+        step = _ekf_update_batch(x, P, z, m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate)
+        return self._checked(step, "filter update")
 
 
 @dataclass(frozen=True)
@@ -224,24 +299,38 @@ class UnscentedKalmanFilter(Filter):
         Wm, Wc, scale = self.points.weights(self.model.n)
         object.__setattr__(self, "_weights", (Wm, Wc, float(scale)))
 
-    def predict(self, x, P, u, dt):
+    def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
-        return _ukf_predict_batch(x, P, u, float(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
+        step = _ukf_predict_batch(x, P, u, float(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
+        return self._checked(step, "filter predict")
 
-    def update(self, x, P, z):
+    def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        return _ukf_update_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles)
+        step = _ukf_update_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate)
+        return self._checked(step, "filter update")
 
 
 @dataclass(frozen=True)
 class NoFilter:
-    """No estimation: the controller sees the raw measurement (which must be the full state)."""
+    """No estimation: the controller sees the raw measurement (which must be the full state).
+
+    A non-finite component of z keeps the previous value of that component (PARTIAL, or MISSING).
+    """
 
     def predict(self, x, P, u, dt):
         return x, P
 
+    def predict_with_status(self, x, P, u, dt):
+        return x, P, np.zeros(np.shape(x)[0], dtype=np.int8)
+
     def update(self, x, P, z):
+        return self.update_with_status(x, P, z)[:2]
+
+    def update_with_status(self, x, P, z):
         z = np.ascontiguousarray(z, dtype=float)
-        return z.copy(), P
+        ok = np.isfinite(z)
+        count = ok.sum(axis=-1)
+        status = np.where(count == z.shape[-1], USED, np.where(count == 0, MISSING, PARTIAL)).astype(np.int8)
+        return np.where(ok, z, x), P, status

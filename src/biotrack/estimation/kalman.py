@@ -4,6 +4,7 @@ import numpy as np
 
 from .._jit import jit
 from ..geometry import add_wrapped
+from .health import REJECTED, covariance_health, innovation_nis, measurement_status
 
 
 @jit
@@ -23,3 +24,18 @@ def kalman_correct(x, P, y, S, Pxz, angles):
 def linear_predict(x, P, F, Bu, Q):
     """x = F x + B u, P = F P F^T + Q (2.17-2.18); also the EKF's covariance step with F its Jacobian."""
     return F @ x + Bu, F @ P @ F.T + Q
+
+
+@jit
+def gated_correct(x, P, y, S, Pxz, angles, gate, size):
+    """The correction, unless the gate refuses it; y holds the measured components, ``size`` of them in all.
+
+    ``gate[k]`` is the chi-square quantile for k measured components (inf: no gate). A refused
+    measurement (NIS above it) leaves x and P as they were (REJECTED); otherwise the corrected P is
+    checked (``covariance_health``) and the status says USED or PARTIAL, plus REPAIRED.
+    """
+    if innovation_nis(y, S) > gate[y.size]:
+        return x.copy(), P.copy(), REJECTED
+    x_new, P_new = kalman_correct(x, P, y, S, Pxz, angles)
+    P_new, repaired = covariance_health(P_new)
+    return x_new, P_new, measurement_status(y.size, size) | repaired
