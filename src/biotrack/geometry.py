@@ -55,26 +55,22 @@ def residual(a, b, angles):
 
 @jit
 def weighted_mean(X, W, angles):
-    """Weighted mean of the rows of X (shape (k, n)) with weights W (k,), which may be negative.
+    """Weighted mean of the rows of X (shape (k, n)) with weights W (k,) that sum to 1 and may be negative.
 
-    Angle components use the circular mean about the first row,
-    theta_bar = wrap(theta_0 + sum_i W_i wrap(theta_i - theta_0)), which stays right with negative
-    weights and near +-pi (a mean of sines and cosines does not).
+    Taken about the first row, mean = X_0 + sum_i W_i (X_i - X_0), with the differences of angle
+    components wrapped: on the circle this stays right with negative weights and near +-pi (a mean of
+    sines and cosines does not), and on a line it keeps the accuracy that W_0 ~ -1e6 (scaled sigma
+    points with small alpha) would otherwise destroy.
     """
     k, n = X.shape
     mean = np.zeros(n)
     for j in range(n):
-        if angles[j]:
-            ref = X[0, j]
-            s = 0.0
-            for i in range(k):
-                s += W[i] * wrap_scalar(X[i, j] - ref)
-            mean[j] = wrap_scalar(ref + s)
-        else:
-            s = 0.0
-            for i in range(k):
-                s += W[i] * X[i, j]
-            mean[j] = s
+        ref = X[0, j]
+        s = 0.0
+        for i in range(1, k):
+            d = X[i, j] - ref
+            s += W[i] * (wrap_scalar(d) if angles[j] else d)
+        mean[j] = wrap_scalar(ref + s) if angles[j] else ref + s
     return mean
 
 

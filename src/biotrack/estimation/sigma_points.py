@@ -36,11 +36,23 @@ class SigmaPoints:
         scale = n + lam
         if not scale > 0:
             raise ValueError(f"filter.kappa must make n + lambda > 0 (n = {n}), got n + lambda = {scale!r}")
-        Wm = np.full(2 * n + 1, 0.5 / scale)
+        Wm = np.full(2 * n + 1, _partition_weight(0.5 / scale, 2 * n))
         Wc = Wm.copy()
-        Wm[0] = lam / scale
+        Wm[0] = 1.0 - 2 * n * Wm[1]  # lambda / (n + lambda), exactly the rest of 1
         Wc[0] = Wm[0] + (0.0 if self.kind == "julier" else 1.0 - self.alpha**2 + self.beta)
         return Wm, Wc, scale
+
+
+def _partition_weight(w, count):
+    """w rounded (by a few units in the last place) so that 1 - count * w and every partial sum of
+    1 - count * w and the count weights w are exact in floating point: the weights then sum to 1 exactly.
+
+    Small alpha makes W_0 about -1/alpha^2 (-1e6 at alpha = 1e-3); without this the sum of the weights
+    is off by ~1e-10 and so is the mean of a linear map.
+    """
+    total = count * w
+    grid = 2.0 ** (math.frexp(2.0 * abs(total) + 2.0)[1] - 53)  # one ulp of the largest partial sum
+    return round(total / (count * grid)) * grid
 
 
 @jit
