@@ -2,7 +2,9 @@
 
 The robot starts at rest: accelerations include the step from v = 0 to the first command, so a speed
 jump at t = 0 shows in ``peak_accel``; ``command_roughness`` leaves that first step out, to measure the
-ripple noise puts on the commands.
+ripple noise puts on the commands. ``chattering`` counts the sign changes per second of w - w_d, the
+turn rate about its feed-forward (on a line, of w itself): a switching law that chatters flips it at
+every step.
 """
 
 from dataclasses import dataclass
@@ -15,6 +17,13 @@ from .geometry import wrap_angle
 def _from_rest(u, dt):
     """d/dt of commands (runs, steps) with the robot at rest before the first step."""
     return np.diff(u, axis=1, prepend=0.0) / dt
+
+
+def _sign_changes_per_second(u, dt):
+    """Sign changes per second along each run of (runs, steps); zeros take no sign and are skipped."""
+    signs = np.sign(u)
+    changes = [np.count_nonzero(np.diff(row[row != 0]) != 0) for row in signs]
+    return np.asarray(changes, dtype=float) / (u.shape[1] * dt)
 
 
 def _position_rmse(a, b):
@@ -44,6 +53,7 @@ METRICS = {
     "measurements_missing": lambda r: r.status_counts()["missing"],
     "measurements_rejected": lambda r: r.status_counts()["rejected"],
     "covariance_repaired": lambda r: r.status_counts()["repaired"],
+    "chattering": lambda r: _sign_changes_per_second(r.w - r.w_d[None, :-1], r.dt),
 }
 """Each metric's name and its per-run value; positions in metres, speeds in m/s, headings in rad."""
 
@@ -64,6 +74,7 @@ UNITS = {
     "measurements_missing": "steps",
     "measurements_rejected": "steps",
     "covariance_repaired": "steps",
+    "chattering": "1/s",
 }
 
 

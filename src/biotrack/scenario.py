@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 import tomli_w
 
-from .control import Backstepping, Bioinspired
+from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
 from .control.base import check_gains
 from .estimation import (
     ExtendedKalmanFilter,
@@ -101,7 +101,12 @@ def _table(record):
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """``controller``: which law and all its gains (each law reads the ones it uses)."""
+    """``controller``: which law and all its gains (each law reads the ones it uses).
+
+    backstepping: C1-C3; bioinspired: C2, C3, A, B, D; sliding_mode: K_X, K_theta, eta_X, eta_theta,
+    c_Y, switching, boundary_layer; feedback_linearization: lookahead, point_gain; mpc: horizon, step,
+    v_min, v_max, w_max, q_position, q_heading, r_speed, r_rate, max_iterations. All: soft_start_tau.
+    """
 
     type: str = "bioinspired"
     C1: float = 1.0
@@ -111,18 +116,48 @@ class ControllerConfig:
     B: float = 3.0
     D: float = 2.0
     soft_start_tau: float = 0.5
-    TYPES: ClassVar[tuple] = ("backstepping", "bioinspired")
+    # the other laws' keys, with the defaults of their controllers
+    K_X: float = SlidingMode.K_X
+    K_theta: float = SlidingMode.K_theta
+    eta_X: float = SlidingMode.eta_X
+    eta_theta: float = SlidingMode.eta_theta
+    c_Y: float = SlidingMode.c_Y
+    switching: str = SlidingMode.switching
+    boundary_layer: float = SlidingMode.boundary_layer
+    lookahead: float = FeedbackLinearization.lookahead
+    point_gain: float = FeedbackLinearization.point_gain
+    horizon: int = MPC.horizon
+    step: float = MPC.step
+    v_min: float = MPC.v_min
+    v_max: float = MPC.v_max
+    w_max: float = MPC.w_max
+    q_position: float = MPC.q_position
+    q_heading: float = MPC.q_heading
+    r_speed: float = MPC.r_speed
+    r_rate: float = MPC.r_rate
+    max_iterations: int = MPC.max_iterations
+    TYPES: ClassVar[tuple] = ("backstepping", "bioinspired", "sliding_mode", "feedback_linearization", "mpc")
 
     def __post_init__(self):
         if self.type not in self.TYPES:
             raise ValueError(f"controller.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
         check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
-        self.build()
+        for law in self.TYPES:  # every key is checked, whichever law reads it
+            self._build(law)
+
+    def _build(self, law):
+        if law == "backstepping":
+            return Backstepping(C1=self.C1, C2=self.C2, C3=self.C3, soft_start_tau=self.soft_start_tau)
+        if law == "bioinspired":
+            return Bioinspired(C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D, soft_start_tau=self.soft_start_tau)
+        names = {"sliding_mode": SlidingMode, "feedback_linearization": FeedbackLinearization, "mpc": MPC}
+        cls = names[law]
+        keys = [f.name for f in dataclasses.fields(cls)]
+        return cls(**{k: getattr(self, k) for k in keys})
 
     def build(self):
-        if self.type == "backstepping":
-            return Backstepping(C1=self.C1, C2=self.C2, C3=self.C3, soft_start_tau=self.soft_start_tau)
-        return Bioinspired(C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D, soft_start_tau=self.soft_start_tau)
+        """The controller object of this section's law."""
+        return self._build(self.type)
 
 
 @dataclass(frozen=True)

@@ -3,13 +3,24 @@
 from .backstepping import Backstepping, backstepping_law
 from .base import Controller, soft_start
 from .bioinspired import Bioinspired, bioinspired_law, shunting_step
+from .feedback_linearization import FeedbackLinearization, feedback_linearization_law, point_error
+from .mpc import MPC, plan_cost
+from .sliding_mode import SlidingMode, sliding_mode_law, sliding_variables
 
 __all__ = [
     "Controller",
     "Backstepping",
     "Bioinspired",
+    "FeedbackLinearization",
+    "MPC",
+    "SlidingMode",
     "backstepping_law",
     "bioinspired_law",
+    "feedback_linearization_law",
+    "plan_cost",
+    "point_error",
     "shunting_step",
+    "sliding_mode_law",
+    "sliding_variables",
     "soft_start",
 ]
