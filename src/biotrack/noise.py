@@ -17,9 +17,14 @@ def covariance_sqrt(C):
         return vecs * np.sqrt(np.clip(vals, 0.0, None))
 
 
-def run_generator(seed, run):
-    """The random generator of run ``run`` for a simulation seeded with ``seed``."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run,))))
+def run_generator(seed, run, stream=0):
+    """The random generator of run ``run`` for a simulation seeded with ``seed``.
+
+    Stream 0 (``SeedSequence(seed, spawn_key=(run,))``) draws the Gaussian noise; streams 1, 2, ...
+    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``plants.py``).
+    """
+    key = (run,) if stream == 0 else (run, stream)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
 
 
 def standard_draws(seed, runs, steps, width=6):

@@ -27,6 +27,7 @@ from .estimation import (
     check_covariance,
     unicycle_pose_model,
 )
+from .plants import Disturbance, Plant
 from .references import REFERENCE_TYPES, Reference
 from .robot import DifferentialDrive
 
@@ -262,6 +263,7 @@ class Scenario:
     filter: FilterConfig = field(default_factory=FilterConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
+    disturbance: Disturbance = field(default_factory=Disturbance)
 
     def __post_init__(self):
         start = np.asarray(self.start, dtype=float)
@@ -279,6 +281,15 @@ class Scenario:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         self.filter.build(self.noise)
+        if any(self.disturbance.kick) and self.disturbance.kick_time > self.T:
+            raise ValueError(f"disturbance.kick_time must not exceed T, got {self.disturbance.kick_time!r} and T = {self.T!r}")
+        if any(self.disturbance.estimate_offset) and self.filter.type == "none":
+            raise ValueError("disturbance.estimate_offset offsets the filter's first estimate: it needs a filter (filter.type is 'none')")
+
+    @property
+    def plant(self):
+        """The true robot this scenario's loop drives (nominal geometry, integrator, disturbances)."""
+        return Plant(self.robot.drive, self.disturbance, self.robot.integrator == "exact_arc", self.dt)
 
     @property
     def steps(self):
@@ -300,7 +311,7 @@ class Scenario:
         if not isinstance(doc, dict):
             raise ValueError("a scenario must be a table")
         doc = dict(doc)
-        sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig}
+        sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig, "disturbance": Disturbance}
         values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
         ref = doc.pop("reference", None)
         if not isinstance(ref, dict) or "type" not in ref:
@@ -330,6 +341,8 @@ class Scenario:
         doc["reference"] = {"type": self.reference.type, **_table(self.reference)}
         for name in ("controller", "filter", "noise", "robot"):
             doc[name] = _table(getattr(self, name))
+        if not self.disturbance.is_default:
+            doc["disturbance"] = _table(self.disturbance)
         return doc
 
     def to_toml(self):

@@ -4,7 +4,8 @@ At each step k: the controller sees the error between the reference P_d(t_k) and
 raw measurement without a filter) and commands (v_k, w_k); the plant moves by the unicycle step and
 takes process noise lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+1} (3.14); the filter
 predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement z_0
-with covariance P0. Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
+with covariance P0. The plant (``plants.py``) executes the commands, with any disturbance the scenario
+asks for (model mismatch, heavy-tailed noise, a kick, a spread start). Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
 """
 
 import numpy as np
@@ -13,7 +14,6 @@ from .estimation.health import StepStatus
 from .geometry import wrap_angle
 from .noise import covariance_sqrt, standard_draws
 from .results import SimResult
-from .robot import step as unicycle_step
 from .robot import tracking_error
 from .scenario import Scenario, load_scenario
 
@@ -56,9 +56,9 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     ref = sc.reference.sample(time)
     controller = sc.controller.build()
     filt = sc.filter.build(sc.noise)
-    exact_arc = sc.robot.integrator == "exact_arc"
+    plant = sc.plant
 
-    draws = standard_draws(int(seed), ids, steps)
+    draws = plant.noise_draws(standard_draws(int(seed), ids, steps), int(seed), ids)
     process = _scaled(draws[..., :3], covariance_sqrt(sc.noise.Q_matrix))
     sensor = _scaled(draws[..., 3:], covariance_sqrt(sc.noise.R_matrix))
 
@@ -72,9 +72,9 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     v_s = None if v_s_index is None else np.empty((n, steps))
     status = np.empty((n, steps + 1), dtype=np.int8)
 
-    pose[:, 0] = sc.start
+    pose[:, 0] = plant.start_poses(sc.start, int(seed), ids)
     meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
-    x = meas[:, 0].copy()
+    x = plant.initial_estimate(meas[:, 0])
     P = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3)).copy()
     est[:, 0], cov[:, 0], status[:, 0] = x, P, StepStatus.USED
     state = controller.initial_state(n)
@@ -83,7 +83,7 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         v[:, k], w[:, k], state = controller.command(time[k], error, ref.v_d[k], ref.w_d[k], state, dt)
         if v_s is not None:
             v_s[:, k] = state[:, v_s_index]
-        pose[:, k + 1] = _add_noise(unicycle_step(pose[:, k], v[:, k], w[:, k], dt, exact_arc), process[:, k])
+        pose[:, k + 1] = _add_noise(plant.step(pose[:, k], v[:, k], w[:, k], k), process[:, k])
         meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
         x, P, predicted = filt.predict_with_status(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
         x, P, updated = filt.update_with_status(x, P, meas[:, k + 1])
