@@ -21,7 +21,8 @@ def run_generator(seed, run, stream=0):
     """The random generator of run ``run`` for a simulation seeded with ``seed``.
 
     Stream 0 (``SeedSequence(seed, spawn_key=(run,))``) draws the Gaussian noise; streams 1, 2, ...
-    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``plants.py``).
+    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``plants.py``: 1-3)
+    and sensor faults (``faults.py``: 4).
     """
     key = (run,) if stream == 0 else (run, stream)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))

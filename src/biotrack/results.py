@@ -18,7 +18,9 @@ class SimResult:
     for a controller without a shunting neuron. ``covariance`` is the filter's P, (runs, steps + 1, 3, 3).
 ``measurement_status`` (runs, steps + 1), int8, holds the ``StepStatus`` flags of each filter step
 (what was done with that measurement: used, partial, missing, rejected, plus repaired); the first
-measurement, which starts the filter, is "used".
+measurement, which starts the filter, is "used". ``injected_faults`` (runs, steps + 1), int8, holds
+the flags of the sensor faults injected into each measurement (``biotrack.faults``: OUTLIER,
+DROPOUT, STUCK, BIAS), or is None when the scenario injects none.
     """
 
     scenario: dict
@@ -37,6 +39,7 @@ measurement, which starts the filter, is "used".
     wheel_speeds: np.ndarray
     v_s: np.ndarray | None = None
     measurement_status: np.ndarray | None = None
+    injected_faults: np.ndarray | None = None
 
     @property
     def name(self):

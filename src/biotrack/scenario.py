@@ -18,8 +18,10 @@ import numpy as np
 import tomli_w
 
 from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
+from .faults import FaultsConfig
 from .control.base import check_gains
 from .estimation import (
+    ON_BAD_COVARIANCE,
     ExtendedKalmanFilter,
     NoFilter,
     SigmaPoints,
@@ -197,12 +199,19 @@ class FilterConfig:
     Q: Covariance = None
     R: Covariance = None
     P0: Covariance = None
+    gate_probability: float = None
+    on_bad_covariance: str = "repair"
     TYPES: ClassVar[tuple] = ("none", "ekf", "ukf")
 
     def __post_init__(self):
         if self.type not in self.TYPES:
             raise ValueError(f"filter.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
         SigmaPoints(self.points, self.kappa, self.alpha, self.beta).weights(3)
+        p = self.gate_probability
+        if p is not None and not 0 < p < 1:
+            raise ValueError(f"filter.gate_probability must be a probability in (0, 1), got {p!r}")
+        if self.on_bad_covariance not in ON_BAD_COVARIANCE:
+            raise ValueError(f"filter.on_bad_covariance must be 'repair' or 'raise', got {self.on_bad_covariance!r}")
         for name in ("Q", "R", "P0"):
             if getattr(self, name) is not None:
                 check_covariance(f"filter.{name}", getattr(self, name), 3)
@@ -218,10 +227,11 @@ class FilterConfig:
         if np.linalg.eigvalsh(R).min() <= 0:
             raise ValueError(f"{where} must be positive definite for the {self.type.upper()}")
         model = unicycle_pose_model()
+        health = {"gate_probability": self.gate_probability, "on_bad_covariance": self.on_bad_covariance}
         if self.type == "ekf":
-            return ExtendedKalmanFilter(model=model, Q=Q, R=R)
+            return ExtendedKalmanFilter(model=model, Q=Q, R=R, **health)
         points = SigmaPoints(self.points, self.kappa, self.alpha, self.beta)
-        return UnscentedKalmanFilter(model=model, Q=Q, R=R, points=points)
+        return UnscentedKalmanFilter(model=model, Q=Q, R=R, points=points, **health)
 
     def initial_covariance(self, noise: NoiseConfig):
         """P0: given, or the measurement covariance (the filter starts from the first measurement)."""
@@ -264,6 +274,7 @@ class Scenario:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     disturbance: Disturbance = field(default_factory=Disturbance)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
 
     def __post_init__(self):
         start = np.asarray(self.start, dtype=float)
@@ -311,7 +322,8 @@ class Scenario:
         if not isinstance(doc, dict):
             raise ValueError("a scenario must be a table")
         doc = dict(doc)
-        sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig, "disturbance": Disturbance}
+        sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
+                    "disturbance": Disturbance, "faults": FaultsConfig}
         values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
         ref = doc.pop("reference", None)
         if not isinstance(ref, dict) or "type" not in ref:
@@ -343,6 +355,9 @@ class Scenario:
             doc[name] = _table(getattr(self, name))
         if not self.disturbance.is_default:
             doc["disturbance"] = _table(self.disturbance)
+        if self.faults.active:  # only the faults that are on
+            off = _table(FaultsConfig())
+            doc["faults"] = {k: v for k, v in _table(self.faults).items() if off.get(k) != v}
         return doc
 
     def to_toml(self):

@@ -6,11 +6,13 @@ takes process noise lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+
 predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement z_0
 with covariance P0. The plant (``plants.py``) executes the commands, with any disturbance the scenario
 asks for (model mismatch, heavy-tailed noise, a kick, a spread start). Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
+Sensor faults (``biotrack.faults``) act on z_1, z_2, ... when the scenario has any.
 """
 
 import numpy as np
 
 from .estimation.health import StepStatus
+from .faults import FaultPlan
 from .geometry import wrap_angle
 from .noise import covariance_sqrt, standard_draws
 from .results import SimResult
@@ -72,6 +74,8 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     v_s = None if v_s_index is None else np.empty((n, steps))
     status = np.empty((n, steps + 1), dtype=np.int8)
 
+    plan = FaultPlan.build(sc.faults, int(seed), ids, time) if sc.faults.active else None
+
     pose[:, 0] = plant.start_poses(sc.start, int(seed), ids)
     meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
     x = plant.initial_estimate(meas[:, 0])
@@ -84,7 +88,11 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         if v_s is not None:
             v_s[:, k] = state[:, v_s_index]
         pose[:, k + 1] = _add_noise(plant.step(pose[:, k], v[:, k], w[:, k], k), process[:, k])
-        meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
+        if plan is None:
+            meas[:, k + 1] = _add_noise(pose[:, k + 1], sensor[:, k + 1])
+        else:
+            z = _add_noise(pose[:, k + 1], sensor[:, k + 1] + plan.offset[:, k + 1])
+            meas[:, k + 1] = plan.apply(k + 1, z, meas)
         x, P, predicted = filt.predict_with_status(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
         x, P, updated = filt.update_with_status(x, P, meas[:, k + 1])
         est[:, k + 1], cov[:, k + 1], status[:, k + 1] = x, P, predicted | updated
@@ -107,4 +115,5 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         wheel_speeds=wheels,
         v_s=v_s,
         measurement_status=status,
+        injected_faults=None if plan is None else plan.injected,
     )

@@ -1,6 +1,7 @@
 """State estimation: models, sigma points and the KF / EKF / UKF behind one interface."""
 
 from .filters import (
+    ON_BAD_COVARIANCE,
     ExtendedKalmanFilter,
     Filter,
     KalmanFilter,
@@ -19,6 +20,7 @@ from .models import StateSpaceModel, linear_model, unicycle_pose_model
 from .sigma_points import SigmaPoints, sigma_points
 
 __all__ = [
+    "ON_BAD_COVARIANCE",
     "BadCovarianceError",
     "CovarianceRepairWarning",
     "StepStatus",
