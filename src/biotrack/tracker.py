@@ -13,6 +13,7 @@ from .estimation import NoFilter
 from .estimation.health import StepStatus
 from .robot import tracking_error
 from .scenario import Scenario, load_scenario
+from .validation import check_time_step
 
 
 class Tracker:
@@ -23,9 +24,7 @@ class Tracker:
     """
 
     def __init__(self, reference, controller, filter=None, P0=None, dt=0.01):
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-        self.dt = float(dt)
+        self.dt = check_time_step(dt)
         self.reference = reference
         self.controller = controller
         self.filter = filter if filter is not None else NoFilter()
@@ -70,7 +69,10 @@ class Tracker:
         ``simulate``; ``status`` tells what was done. Until the first whole pose arrives, the
         command is (0, 0).
         """
-        t = float(t)
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise ValueError(f"t must be a finite time in seconds, got {t!r}") from None
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
         z = np.asarray(z, dtype=float)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from .._jit import jit
+from ..validation import check_time_step
 
 
 @jit
@@ -54,7 +55,7 @@ class Controller:
         error = np.ascontiguousarray(error, dtype=float)
         v_d = np.ascontiguousarray(np.broadcast_to(v_d, error.shape[:1]), dtype=float) * scale
         w_d = np.ascontiguousarray(np.broadcast_to(w_d, error.shape[:1]), dtype=float) * scale
-        return self._command(error, v_d, w_d, np.ascontiguousarray(state, dtype=float), float(dt))
+        return self._command(error, v_d, w_d, np.ascontiguousarray(state, dtype=float), check_time_step(dt))
 
     def _command(self, error, v_d, w_d, state, dt):
         raise NotImplementedError

@@ -24,6 +24,7 @@ from .._jit import (
     vec,
 )
 from ..geometry import residual, weighted_mean
+from ..validation import check_time_step
 from .health import (
     MISSING,
     PARTIAL,
@@ -266,7 +267,7 @@ class KalmanFilter(Filter):
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
-        return self._checked(_ekf_predict_batch(x, P, u, float(dt), m.f, m.F, m.params, self.Q), "filter predict")
+        return self._checked(_ekf_predict_batch(x, P, u, check_time_step(dt), m.f, m.F, m.params, self.Q), "filter predict")
 
     def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
@@ -302,7 +303,7 @@ class UnscentedKalmanFilter(Filter):
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
-        step = _ukf_predict_batch(x, P, u, float(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
+        step = _ukf_predict_batch(x, P, u, check_time_step(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
         return self._checked(step, "filter predict")
 
     def update_with_status(self, x, P, z):
@@ -320,9 +321,10 @@ class NoFilter:
     """
 
     def predict(self, x, P, u, dt):
-        return x, P
+        return self.predict_with_status(x, P, u, dt)[:2]
 
     def predict_with_status(self, x, P, u, dt):
+        check_time_step(dt)
         return x, P, np.zeros(np.shape(x)[0], dtype=np.int8)
 
     def update(self, x, P, z):
