@@ -19,7 +19,9 @@ POSE_ANGLES = np.array([False, False, True])
 
 @jit
 def wrap_scalar(a):
-    """One angle wrapped into (-pi, pi]."""
+    """One angle wrapped into (-pi, pi]; an angle already there is returned as it is."""
+    if -math.pi < a <= math.pi:
+        return a
     r = (math.pi - a) % TWO_PI  # in [0, 2pi], Python's sign convention
     if r >= TWO_PI:  # rounding of a tiny negative remainder
         r -= TWO_PI

@@ -20,6 +20,7 @@ import tomli_w
 from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
 from .faults import FaultsConfig
 from .control.base import check_gains
+from .control.limits import CommandLimits
 from .estimation import (
     ON_BAD_COVARIANCE,
     ExtendedKalmanFilter,
@@ -275,6 +276,7 @@ class Scenario:
     robot: RobotConfig = field(default_factory=RobotConfig)
     disturbance: Disturbance = field(default_factory=Disturbance)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    limits: CommandLimits = field(default_factory=CommandLimits)
 
     def __post_init__(self):
         start = np.asarray(self.start, dtype=float)
@@ -323,7 +325,7 @@ class Scenario:
             raise ValueError("a scenario must be a table")
         doc = dict(doc)
         sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
-                    "disturbance": Disturbance, "faults": FaultsConfig}
+                    "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits}
         values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
         ref = doc.pop("reference", None)
         if not isinstance(ref, dict) or "type" not in ref:
@@ -355,6 +357,8 @@ class Scenario:
             doc[name] = _table(getattr(self, name))
         if not self.disturbance.is_default:
             doc["disturbance"] = _table(self.disturbance)
+        if self.limits.active:
+            doc["limits"] = _table(self.limits)
         if self.faults.active:  # only the faults that are on
             off = _table(FaultsConfig())
             doc["faults"] = {k: v for k, v in _table(self.faults).items() if off.get(k) != v}

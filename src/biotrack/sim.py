@@ -85,6 +85,8 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
     for k in range(steps):
         error = tracking_error(ref.pose[k], x)
         v[:, k], w[:, k], state = controller.command(time[k], error, ref.v_d[k], ref.w_d[k], state, dt)
+        if sc.limits.active:  # against the previous command sent, from rest before the first
+            v[:, k], w[:, k] = sc.limits.apply(v[:, k], w[:, k], v[:, k - 1] if k else 0.0, w[:, k - 1] if k else 0.0, dt)
         if v_s is not None:
             v_s[:, k] = state[:, v_s_index]
         pose[:, k + 1] = _add_noise(plant.step(pose[:, k], v[:, k], w[:, k], k), process[:, k])

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from .control.limits import CommandLimits
 from .estimation import NoFilter
 from .estimation.health import StepStatus
 from .robot import tracking_error
@@ -23,10 +24,11 @@ class Tracker:
     integrate over it, while the filter predicts over the time that actually passed between calls.
     """
 
-    def __init__(self, reference, controller, filter=None, P0=None, dt=0.01):
+    def __init__(self, reference, controller, filter=None, P0=None, dt=0.01, limits=None):
         self.dt = check_time_step(dt)
         self.reference = reference
         self.controller = controller
+        self.limits = limits if limits is not None else CommandLimits()
         self.filter = filter if filter is not None else NoFilter()
         if P0 is None:  # the filter starts from the first measurement, so from its covariance
             P0 = getattr(self.filter, "R", None)
@@ -37,7 +39,7 @@ class Tracker:
     def from_scenario(cls, scenario):
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt)
+        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits)
 
     def reset(self):
         """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
@@ -47,6 +49,12 @@ class Tracker:
         self._u = None
         self._state = self.controller.initial_state(1)
         self._status = None
+        self._stopped = False
+
+    @property
+    def stopped(self):
+        """True when the last ``step`` commanded an emergency stop because the estimate was not finite."""
+        return self._stopped
 
     @property
     def status(self):
@@ -67,7 +75,10 @@ class Tracker:
 
         A NaN or infinite component of z is left out of the update (an all-NaN z: predict only), as in
         ``simulate``; ``status`` tells what was done. Until the first whole pose arrives, the
-        command is (0, 0).
+        command is (0, 0). The command is held to the tracker's ``limits`` (against the previous
+        command, from rest at the first step). Should the estimate (or the command) ever not be
+        finite, the command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from
+        the next whole measurement.
         """
         try:
             t = float(t)
@@ -88,12 +99,26 @@ class Tracker:
             dt = t - self._t
             if not dt > 0:
                 raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
-            x, P, predicted = self.filter.predict_with_status(self._x, self._P, self._u, dt)
-            self._x, self._P, updated = self.filter.update_with_status(x, P, z[None])
-            self._status = StepStatus(int(predicted[0] | updated[0]))
-        ref = self.reference.sample(np.array([t]))
-        error = tracking_error(ref.pose, self._x)
-        v, w, self._state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
+            x, P, status = self.filter.predict_with_status(self._x, self._P, self._u, dt)
+            if np.all(np.isfinite(x)) and np.all(np.isfinite(P)):  # else: stop, below
+                x, P, updated = self.filter.update_with_status(x, P, z[None])
+                status = status | updated
+            self._x, self._P, self._status = x, P, StepStatus(int(status[0]))
+        elapsed = self.dt if self._t is None else t - self._t
         self._t = t
+        self._stopped = not (np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._P)))
+        if not self._stopped:
+            ref = self.reference.sample(np.array([t]))
+            error = tracking_error(ref.pose, self._x)
+            v, w, state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
+            if self.limits.active:
+                previous = np.zeros((1, 2)) if self._u is None else self._u
+                v, w = self.limits.apply(v, w, previous[:, 0], previous[:, 1], elapsed)
+            self._stopped = not (math.isfinite(v[0]) and math.isfinite(w[0]) and np.all(np.isfinite(state)))
+        if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
+            self._x, self._P = None, self._P0[None].copy()
+            self._u = np.zeros((1, 2))
+            return 0.0, 0.0
+        self._state = state
         self._u = np.array([[v[0], w[0]]])
         return float(v[0]), float(w[0])

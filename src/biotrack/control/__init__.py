@@ -4,6 +4,7 @@ from .backstepping import Backstepping, backstepping_law
 from .base import Controller, soft_start
 from .bioinspired import Bioinspired, bioinspired_law, shunting_step
 from .feedback_linearization import FeedbackLinearization, feedback_linearization_law, point_error
+from .limits import CommandLimits, limit_command
 from .mpc import MPC, plan_cost
 from .sliding_mode import SlidingMode, sliding_mode_law, sliding_variables
 
@@ -11,12 +12,14 @@ __all__ = [
     "Controller",
     "Backstepping",
     "Bioinspired",
+    "CommandLimits",
     "FeedbackLinearization",
     "MPC",
     "SlidingMode",
     "backstepping_law",
     "bioinspired_law",
     "feedback_linearization_law",
+    "limit_command",
     "plan_cost",
     "point_error",
     "shunting_step",

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from .._jit import jit
+from ..geometry import wrap_angle
 from ..validation import check_time_step
 
 
@@ -41,6 +42,10 @@ class Controller:
     state_size = 0
     state_names = ()
     soft_start_tau = 0.0
+    max_position_error = 1e6
+    """Position errors e_X, e_Y beyond +-1e6 m are taken as +-1e6 m, so that every law's command is finite
+    for any finite input (no robot is that far off; a huge error from a diverged estimate must not
+    become an infinite or NaN command)."""
 
     def initial_state(self, runs):
         return np.zeros((runs, self.state_size))
@@ -49,10 +54,13 @@ class Controller:
         """Commands for errors (runs, 3) and feed-forward v_d, w_d (runs,) at time t.
 
         Returns ``(v, w, new_state)``; the feed-forward is scaled by the soft start (3.11) when
-        ``soft_start_tau`` > 0.
+        ``soft_start_tau`` > 0. The heading error is wrapped into (-pi, pi] and the position error held
+        to ``max_position_error``.
         """
         scale = soft_start(float(t), self.soft_start_tau)
-        error = np.ascontiguousarray(error, dtype=float)
+        error = np.array(error, dtype=float, order="C")  # a copy: the caller's array is not touched
+        error[..., :2] = np.clip(error[..., :2], -self.max_position_error, self.max_position_error)
+        error[..., 2] = wrap_angle(error[..., 2])
         v_d = np.ascontiguousarray(np.broadcast_to(v_d, error.shape[:1]), dtype=float) * scale
         w_d = np.ascontiguousarray(np.broadcast_to(w_d, error.shape[:1]), dtype=float) * scale
         return self._command(error, v_d, w_d, np.ascontiguousarray(state, dtype=float), check_time_step(dt))
