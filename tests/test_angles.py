@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 import biotrack
@@ -99,6 +99,9 @@ reals = st.floats(-1.0, 1.0)
     u=st.tuples(st.floats(-2.0, 2.0), st.floats(-3.0, 3.0)),
 )
 def test_adding_whole_turns_to_a_yaw_changes_nothing(name, yaw, z_yaw, k, j, sigma_theta, entries, u):
+    # a measured heading opposite the estimate (innovation +-pi) is a tie between turning either way,
+    # which rounding of the added turns may break differently: leave that out
+    assume(abs(wrap_angle(z_yaw - yaw)) < math.pi - 0.1)
     filt = FILTERS[name](np.diag([1e-4, 1e-4, 1e-3]), np.diag([1e-2, 1e-2, 0.25]))
     P = _spd(entries, sigma_theta)[None]
     x = np.array([[0.3, -0.2, yaw]])
