@@ -8,8 +8,51 @@ Model functions (a filter's f, h and their Jacobians) are passed to the kernels 
 functions of fixed signature, so one compiled, cached kernel serves every model, the user's included.
 """
 
+import hashlib
+import os
+from pathlib import Path
+
 import numba
 from numba import types
+from numba.core import caching
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def _source_digest():
+    """A digest of every source file of the package (and of numba's version)."""
+    h = hashlib.sha256(numba.__version__.encode())
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        h.update(path.relative_to(_PACKAGE).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+class _SourceDigestLocator(caching.UserProvidedCacheLocator):
+    """Keeps biotrack's compiled kernels in a folder named by the digest of all its sources.
+
+    numba checks a cached kernel only against its own file, so a kernel would keep running stale code
+    after a kernel it calls, in another file, changed; under this locator any change of the sources
+    starts a fresh cache. The folder is under NUMBA_CACHE_DIR, or the user's cache directory.
+    """
+
+    root = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "biotrack")
+    root = root / f"kernels-{_source_digest()}"
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = str(self.root / self.get_suitable_cache_subpath(py_file))
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not Path(py_file).resolve().is_relative_to(_PACKAGE):
+            return None
+        # skip UserProvidedCacheLocator's own test of numba's CACHE_DIR setting
+        return super(caching.UserProvidedCacheLocator, cls).from_function(py_func, py_file)
+
+
+caching.CacheImpl._locator_classes.insert(0, _SourceDigestLocator)
 
 jit = numba.njit(cache=True)
 """Compile a kernel (no Python objects inside, cached on disk between processes)."""
