@@ -21,11 +21,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .._jit import jit
 from ..robot import unicycle_step
 from .base import Controller, check_gains, check_nonnegative
+
+
+_blas = []  # the process's ThreadpoolController, found once (finding the libraries reads /proc)
+
+
+def _one_blas_thread():
+    if not _blas:
+        _blas.append(ThreadpoolController())
+    return _blas[0].limit(limits=1, user_api="blas")
 
 
 @jit
@@ -143,7 +152,7 @@ class MPC(Controller):
     def _command(self, error, v_d, w_d, state, dt):
         plans = np.empty_like(state)
         # L-BFGS-B's small BLAS calls run ~10x slower when OpenBLAS spreads them over threads.
-        with threadpool_limits(1, user_api="blas"):
+        with _one_blas_thread():
             for i in range(error.shape[0]):
                 plans[i] = self.plan(error[i], v_d[i], w_d[i], state[i])
         return plans[:, 0].copy(), plans[:, 1].copy(), plans
