@@ -82,3 +82,44 @@ def _print_table(sc, result, metrics):
         lo, hi = s["ci95"]
         table.add_row(name, f"{s['mean']:.5g}", f"{s['std']:.2g}", f"[{lo:.4g}, {hi:.4g}]", UNITS[name])
     Console().print(table)
+
+
+@main.command()
+@click.argument("suite", default="standard")
+@click.option("--runs", default=None, type=click.IntRange(min=2), help="Monte Carlo runs per cell (default: the suite's).")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the suite's).")
+@click.option("--out", default="biotrack-compare", show_default=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes (default: one per core).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field of every scenario.")
+@click.option("--no-figures", is_flag=True, help="Write the tables only.")
+@_clean_errors
+def compare(suite, runs, seed, out, jobs, settings, no_figures):
+    """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from .compare import load_suite, run_suite
+
+    s = load_suite(suite)
+    overrides = _overrides(settings)
+    cells = len(s.cells(overrides))
+    with Progress(transient=True) as bar:
+        task = bar.add_task(f"{s.name}: {cells} cells x {runs or s.runs} runs", total=cells)
+        result = run_suite(s, runs=runs, seed=seed, overrides=overrides, jobs=jobs, progress=lambda cell: bar.advance(task))
+    written = result.save(out, figures=not no_figures)
+    console = Console()
+    console.print(_ranks_table(result))
+    for path in written:
+        console.print(f"wrote {path}")
+
+
+def _ranks_table(result):
+    from rich.table import Table
+
+    ranks = result.mean_ranks()
+    table = Table(title=f"{result.suite.name}: mean rank by {result.suite.rank_by} over the paths ({result.runs} runs, seed {result.seed})")
+    for col in ("controller", "filter", *ranks.columns):
+        table.add_column(col, justify="left" if col in ("controller", "filter") else "right")
+    for (controller, filt), row in ranks.iterrows():
+        table.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
+    return table

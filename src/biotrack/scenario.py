@@ -399,28 +399,41 @@ def parse_value(text):
         return text
 
 
+def shipped_names(folder):
+    """Names of the TOML files shipped in ``biotrack/<folder>``."""
+    root = resources.files("biotrack") / folder
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def read_document(folder, kind, name_or_path):
+    """(source, TOML document) of a file shipped in ``biotrack/<folder>`` by name, or of a path.
+
+    ``kind`` ("scenario", "suite") names the thing in the errors.
+    """
+    text = str(name_or_path)
+    shipped = resources.files("biotrack") / folder / f"{text}.toml"
+    if shipped.is_file():
+        source, content = repr(text), shipped.read_text()
+    elif Path(text).is_file():
+        source, content = f"file '{text}'", Path(text).read_text()
+    else:
+        raise ValueError(f"{kind} {text!r}: no such shipped {kind} ({', '.join(shipped_names(folder))}) or file")
+    try:
+        return source, tomllib.loads(content)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{kind} {source}: not valid TOML: {exc}") from None
+
+
 def shipped_scenarios():
     """Names of the scenarios shipped with biotrack (the thesis's experiments)."""
-    folder = resources.files("biotrack") / "scenarios"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return shipped_names("scenarios")
 
 
 def load_scenario(name_or_path, overrides=None):
     """A shipped scenario by name (see ``shipped_scenarios()``) or a TOML file by path."""
     if isinstance(name_or_path, Scenario):
         return name_or_path.with_overrides(overrides) if overrides else name_or_path
-    text = str(name_or_path)
-    shipped = resources.files("biotrack") / "scenarios" / f"{text}.toml"
-    if shipped.is_file():
-        source, content = repr(text), shipped.read_text()
-    elif Path(text).is_file():
-        source, content = f"file '{text}'", Path(text).read_text()
-    else:
-        raise ValueError(f"scenario {text!r}: no such shipped scenario ({', '.join(shipped_scenarios())}) or file")
-    try:
-        doc = tomllib.loads(content)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario {source}: not valid TOML: {exc}") from None
+    source, doc = read_document("scenarios", "scenario", name_or_path)
     if overrides:
         doc = apply_overrides(doc, overrides)
     return Scenario.from_dict(doc, source=source)

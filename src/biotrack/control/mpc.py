@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import Bounds, minimize
 from threadpoolctl import ThreadpoolController
 
 from .._jit import jit
@@ -136,23 +136,25 @@ class MPC(Controller):
 
     @property
     def bounds(self):
-        """L-BFGS-B's box: (v_min, v_max) and (-w_max, w_max) for each planned command."""
-        return [(self.v_min, self.v_max), (-self.w_max, self.w_max)] * self.horizon
+        """L-BFGS-B's box: v_min <= v_j <= v_max and -w_max <= w_j <= w_max for each planned command."""
+        return Bounds(np.tile([self.v_min, -self.w_max], self.horizon), np.tile([self.v_max, self.w_max], self.horizon))
 
     def plan(self, e, v_d, w_d, previous):
         """The optimal plan (2 horizon,) for one robot's error e (3,), warm-started from ``previous``."""
+        return self._plan(e, v_d, w_d, previous, self.bounds)
+
+    def _plan(self, e, v_d, w_d, previous, bounds):
         ref = predicted_reference(e[0], e[1], e[2], v_d, w_d, self.step, self.horizon)
-        lo = np.tile([self.v_min, -self.w_max], self.horizon)
-        hi = np.tile([self.v_max, self.w_max], self.horizon)
-        z0 = np.clip(previous, lo, hi)
+        z0 = np.clip(previous, bounds.lb, bounds.ub)
         args = (ref, previous[:2].copy(), v_d, w_d, self.step, self.q_position, self.q_heading, self.r_speed, self.r_rate)
-        res = minimize(plan_cost, z0, args=args, jac=True, method="L-BFGS-B", bounds=self.bounds, options={"maxiter": self.max_iterations})
-        return np.clip(res.x, lo, hi)
+        res = minimize(plan_cost, z0, args=args, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": self.max_iterations})
+        return np.clip(res.x, bounds.lb, bounds.ub)
 
     def _command(self, error, v_d, w_d, state, dt):
         plans = np.empty_like(state)
+        bounds = self.bounds
         # L-BFGS-B's small BLAS calls run ~10x slower when OpenBLAS spreads them over threads.
         with _one_blas_thread():
             for i in range(error.shape[0]):
-                plans[i] = self.plan(error[i], v_d[i], w_d[i], state[i])
+                plans[i] = self._plan(error[i], v_d[i], w_d[i], state[i], bounds)
         return plans[:, 0].copy(), plans[:, 1].copy(), plans
