@@ -63,10 +63,14 @@ def run(scenario, runs, seed, settings, as_json, save):
     metrics = result.metrics()
     if save:
         result.save(save)
+    consistency = None if sc.filter.type == "none" else result.consistency()  # NEES / NIS against chi-square
     if as_json:
-        click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict()}))
+        click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict(),
+                               "consistency": None if consistency is None else consistency.to_dict()}))
         return
     _print_table(sc, result, metrics)
+    if consistency is not None:
+        click.echo(consistency.summary())
 
 
 def _print_table(sc, result, metrics):

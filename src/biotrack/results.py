@@ -66,6 +66,12 @@ DROPOUT, STUCK, BIAS), or is None when the scenario injects none.
             status = np.full((self.runs, self.steps + 1), int(STATUS_NAMES["used"]), dtype=np.int8)
         return {name: np.count_nonzero(status & int(flag), axis=1) for name, flag in STATUS_NAMES.items()}
 
+    def consistency(self, probability=0.95):
+        """NEES and NIS of the filter over the runs against chi-square intervals (``biotrack.consistency``)."""
+        from .consistency import consistency
+
+        return consistency(self, probability)
+
     def metrics(self):
         """Per-run and summary metrics (``biotrack.metrics``)."""
         from .metrics import compute_metrics

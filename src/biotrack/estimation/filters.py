@@ -54,15 +54,22 @@ def ekf_predict(x, P, u, dt, model_f, model_F, params, Q):
 
 
 @jit
+def ekf_innovation(x, P, z, ok, model_h, model_H, params, R, z_angles):
+    """Innovation y = z - h(x) over the components ``ok``, its covariance S = H P H^T + R and P H^T (2.28-2.30)."""
+    H = take_rows(model_H(x, params), ok)
+    y = take_rows(residual(z, model_h(x, params), z_angles), ok)
+    PHt = P @ H.T
+    return y, H @ PHt + take_block(R, ok), PHt
+
+
+@jit
 def ekf_update(x, P, z, model_h, model_H, params, R, x_angles, z_angles, gate):
     """Correction with H = dh/dx at the prior (2.28-2.32), from the finite components of z, gated."""
     ok = finite_components(z)
     if ok.size == 0:
         return x.copy(), P.copy(), MISSING
-    H = take_rows(model_H(x, params), ok)
-    y = take_rows(residual(z, model_h(x, params), z_angles), ok)
-    PHt = P @ H.T
-    return gated_correct(x, P, y, H @ PHt + take_block(R, ok), PHt, x_angles, gate, z.size)
+    y, S, PHt = ekf_innovation(x, P, z, ok, model_h, model_H, params, R, z_angles)
+    return gated_correct(x, P, y, S, PHt, x_angles, gate, z.size)
 
 
 @jit
@@ -100,6 +107,15 @@ def ukf_update(x, P, z, model_h, params, R, Wm, Wc, scale, x_angles, z_angles, g
     ok = finite_components(z)
     if ok.size == 0:
         return x.copy(), P, MISSING | repaired_in
+    y, S, Pxz = ukf_innovation(x, P, z, ok, model_h, params, R, Wm, Wc, scale, x_angles, z_angles)
+    x_new, P_new, status = gated_correct(x, P, y, S, Pxz, x_angles, gate, z.size)
+    return x_new, P_new, status | repaired_in
+
+
+@jit
+def ukf_innovation(x, P, z, ok, model_h, params, R, Wm, Wc, scale, x_angles, z_angles):
+    """Innovation y = z - z_hat over the components ``ok``, its covariance S and the cross-covariance Pxz,
+    from sigma points of (x, P) through h (2.42-2.45)."""
     X = sigma_points(x, P, scale)
     Z = np.empty((X.shape[0], ok.size))
     for i in range(X.shape[0]):
@@ -109,9 +125,7 @@ def ukf_update(x, P, z, model_h, params, R, Wm, Wc, scale, x_angles, z_angles, g
     Pxz = np.zeros((x.size, ok.size))
     for i in range(X.shape[0]):
         Pxz += Wc[i] * np.outer(residual(X[i], x, x_angles), residual(Z[i], z_hat, angles))
-    y = residual(take_rows(z, ok), z_hat, angles)
-    x_new, P_new, status = gated_correct(x, P, y, S, Pxz, x_angles, gate, z.size)
-    return x_new, P_new, status | repaired_in
+    return residual(take_rows(z, ok), z_hat, angles), S, Pxz
 
 
 # ---- batches of robots -----------------------------------------------------------------------
@@ -149,6 +163,24 @@ def _ukf_update_batch(x, P, z, h, params, R, Wm, Wc, scale, x_angles, z_angles, 
     for i in range(x.shape[0]):
         x_new[i], P_new[i], status[i] = ukf_update(x[i], P[i], z[i], h, params, R, Wm, Wc, scale, x_angles, z_angles, gate)
     return x_new, P_new, status
+
+
+@kernel(types.Tuple((mat, mats))(mat, mats, mat, MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN, vec, mat, mask))
+def _ekf_innovation_batch(x, P, z, h, H, params, R, z_angles):
+    all_components = np.arange(z.shape[1])
+    y, S = np.empty_like(z), np.empty((z.shape[0], z.shape[1], z.shape[1]))
+    for i in range(x.shape[0]):
+        y[i], S[i], _ = ekf_innovation(x[i], P[i], z[i], all_components, h, H, params, R, z_angles)
+    return y, S
+
+
+@kernel(types.Tuple((mat, mats))(mat, mats, mat, MEASUREMENT_FN, vec, mat, vec, vec, types.float64, mask, mask))
+def _ukf_innovation_batch(x, P, z, h, params, R, Wm, Wc, scale, x_angles, z_angles):
+    all_components = np.arange(z.shape[1])
+    y, S = np.empty_like(z), np.empty((z.shape[0], z.shape[1], z.shape[1]))
+    for i in range(x.shape[0]):
+        y[i], S[i], _ = ukf_innovation(x[i], P[i], z[i], all_components, h, params, R, Wm, Wc, scale, x_angles, z_angles)
+    return y, S
 
 
 # ---- the interface ---------------------------------------------------------------------------
@@ -254,6 +286,13 @@ class Filter:
         """Correct with z (runs, m); non-finite components are left out, an all-NaN row is predict only."""
         return self.update_with_status(x, P, z)[:2]
 
+    def innovation(self, x, P, z):
+        """The innovation y = z - z_hat (runs, m) and its covariance S (runs, m, m) that ``update(x, P, z)``
+        corrects with; a non-finite component of z gives NaN in y (an update leaves it out, and uses the
+        matching block of S). The NIS is y^T S^-1 y."""
+        x, P, z = self._inputs(x, P, z=z)
+        return self._innovation(x, P, z)
+
 
 @dataclass(frozen=True)
 class KalmanFilter(Filter):
@@ -274,6 +313,10 @@ class KalmanFilter(Filter):
         m = self.model
         step = _ekf_update_batch(x, P, z, m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate)
         return self._checked(step, "filter update")
+
+    def _innovation(self, x, P, z):
+        m = self.model
+        return _ekf_innovation_batch(x, P, z, m.h, m.H, m.params, self.R, m.meas_angles)
 
 
 @dataclass(frozen=True)
@@ -311,6 +354,10 @@ class UnscentedKalmanFilter(Filter):
         m = self.model
         step = _ukf_update_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate)
         return self._checked(step, "filter update")
+
+    def _innovation(self, x, P, z):
+        m = self.model
+        return _ukf_innovation_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles)
 
 
 @dataclass(frozen=True)
