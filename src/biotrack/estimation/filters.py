@@ -41,16 +41,19 @@ from .sigma_points import SigmaPoints, sigma_points
 
 # ---- one robot -------------------------------------------------------------------------------
 # Each step returns (x, P, status) with the codes of ``health``: a predict's status is 0 or REPAIRED;
-# an update's says what was done with z (USED, PARTIAL, MISSING, REJECTED), plus REPAIRED.
+# an update's says what was done with z (USED, PARTIAL, MISSING, REJECTED), plus REPAIRED. P is
+# checked (``covariance_health``: symmetrised, repaired if it has no Cholesky factor) on the way in
+# and on the way out.
 
 
 @jit
 def ekf_predict(x, P, u, dt, model_f, model_F, params, Q):
     """x = f(x, u) (2.24), P = F P F^T + Q with F = df/dx at the prior (2.25-2.27)."""
+    P, repaired_in = covariance_health(P)
     F = model_F(x, u, dt, params)
     _, P_new = linear_predict(x, P, F, np.zeros(x.size), Q)
     P_new, repaired = covariance_health(P_new)
-    return model_f(x, u, dt, params), P_new, repaired
+    return model_f(x, u, dt, params), P_new, repaired_in | repaired
 
 
 @jit
@@ -65,11 +68,13 @@ def ekf_innovation(x, P, z, ok, model_h, model_H, params, R, z_angles):
 @jit
 def ekf_update(x, P, z, model_h, model_H, params, R, x_angles, z_angles, gate):
     """Correction with H = dh/dx at the prior (2.28-2.32), from the finite components of z, gated."""
+    P, repaired_in = covariance_health(P)
     ok = finite_components(z)
     if ok.size == 0:
-        return x.copy(), P.copy(), MISSING
+        return x.copy(), P, MISSING | repaired_in
     y, S, PHt = ekf_innovation(x, P, z, ok, model_h, model_H, params, R, z_angles)
-    return gated_correct(x, P, y, S, PHt, x_angles, gate, z.size)
+    x_new, P_new, status = gated_correct(x, P, y, S, PHt, x_angles, gate, z.size)
+    return x_new, P_new, status | repaired_in
 
 
 @jit
