@@ -111,7 +111,7 @@ def test_repair_barely_moves_a_covariance_that_is_only_semi_definite(L, exponent
     top = np.abs(np.linalg.eigvalsh(P)).max()
     fixed = repair_covariance(P)
     assert has_cholesky(fixed)
-    assert np.abs(fixed - P).max() <= 1e-9 * top + 1e-149  # a zero P becomes 1e-150 I
+    assert np.abs(fixed - P).max() <= 1e-9 * top + 1e-290  # a zero P becomes about 1e-300 I
 
 
 def test_a_non_finite_covariance_is_replaced_by_a_broad_finite_one():

@@ -144,7 +144,7 @@ def repair_covariance(P):
                     A[i, j] = big if i == j else 0.0
     vals, vecs = np.linalg.eigh(A)
     top = np.abs(vals).max()
-    floor = 1e-12 * top if top > 0 else 1e-150
+    floor = max(1e-12 * top, 1e-300)  # not below 1e-300: a subnormal floor would not lift anything
     vals = np.maximum(vals, floor)
     A = (vecs * vals) @ vecs.T
     A = 0.5 * (A + A.T)
