@@ -127,3 +127,21 @@ def _ranks_table(result):
     for (controller, filt), row in ranks.iterrows():
         table.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
     return table
+
+
+@main.command()
+@click.option("--out", default="biotrack-report", show_default=True, type=click.Path(file_okay=False, writable=True),
+              help="Folder for the report, figures and metrics.")
+@click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per noise setting.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
+@click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes to spread the simulations over "
+              "(default: one per CPU). The numbers do not depend on it.")
+@_clean_errors
+def reproduce(out, runs, seed, jobs):
+    """Rerun every experiment of the thesis and write the report (Markdown, HTML, figures, metrics)."""
+    from .report.console import run as run_report
+
+    import os
+
+    report = run_report(out, runs, seed, workers=jobs or os.cpu_count() or 1)
+    sys.exit(0 if report.ok else 1)

@@ -1,0 +1,127 @@
+"""The reproduction report: every experiment of the thesis, its figures, and a verdict per claim.
+
+``reproduce(out)`` runs the simulations that the report's sections need, builds the sections, draws
+the figures and writes ``report.md``, ``report.html`` (self-contained), ``metrics.csv``, ``metrics.json``,
+``sweep.csv`` and ``figures/*.png|svg`` into ``out``. ``biotrack reproduce`` is its command line.
+
+The sections are ``sections.SECTIONS``; pass another list to add or replace parts of the report.
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .document import Figure, Section, Table, Text, Verdict
+from .experiments import Simulation, run_simulations
+from .sections import SECTIONS, Content, ReportConfig, Results, SectionBuilder
+
+__all__ = ["Content", "Figure", "Progress", "Report", "ReportConfig", "Section", "SectionBuilder", "SECTIONS",
+           "Simulation", "Table", "Text", "Verdict", "reproduce"]
+
+
+class Progress:
+    """Hooks ``reproduce`` calls as it goes; the defaults do nothing (see ``console.RichProgress``)."""
+
+    def simulations(self, simulations):
+        """Called once with the list of simulations about to run."""
+
+    def simulation_started(self, simulation):
+        pass
+
+    def simulation_done(self, outcome):
+        pass
+
+    def figures(self, names):
+        """Called once with the names of the figures about to be drawn."""
+
+    def figure_done(self, name, error=""):
+        pass
+
+
+@dataclass
+class Report:
+    """What ``reproduce`` made: the sections, every simulation's outcome, the figure files and any problems."""
+
+    config: ReportConfig
+    out: Path
+    version: str
+    sections: list = field(default_factory=list)
+    outcomes: dict = field(default_factory=dict)
+    figure_files: dict = field(default_factory=dict)
+    figure_errors: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+
+    @property
+    def problems(self):
+        return ([f"simulation {k} failed: {o.error}" for k, o in self.outcomes.items() if not o.ok]
+                + [f"section {s.key!r} not built: {s.error}" for s in self.sections if s.error]
+                + [f"figure {name} not drawn: {err}" for name, err in self.figure_errors.items()])
+
+    @property
+    def ok(self):
+        """True when every simulation ran, every section was built and every figure drawn."""
+        return not self.problems
+
+    @property
+    def verdicts(self):
+        return [s.verdict for s in self.sections if s.verdict]
+
+
+def _unique(simulations):
+    seen = {}
+    for sim in simulations:
+        if sim.key in seen and seen[sim.key] != sim:
+            raise ValueError(f"two sections define simulation {sim.key!r} differently")
+        seen.setdefault(sim.key, sim)
+    return list(seen.values())
+
+
+def reproduce(out="biotrack-report", config=None, sections=None, progress=None, workers=1, draw_figures=True) -> Report:
+    """Run the report's experiments and write the report into folder ``out``; returns the ``Report``.
+
+    ``config`` is a ``ReportConfig`` (runs, seed, sweep); ``sections`` a list of ``SectionBuilder``
+    (default ``SECTIONS``); ``progress`` a ``Progress``; ``workers`` the number of processes the
+    simulations are spread over (the numbers do not depend on it); ``draw_figures=False`` writes the
+    numbers and the text without figures (the metrics files are the same). A failed simulation or figure does not stop
+    the others: it is recorded, and ``Report.ok`` is False.
+    """
+    from .. import __version__
+    from . import figures, render
+
+    config = config or ReportConfig()
+    sections = SECTIONS if sections is None else sections
+    progress = progress or Progress()
+    out = Path(out)
+    figure_dir = out / "figures"
+    figure_dir.mkdir(parents=True, exist_ok=True)
+    report = Report(config=config, out=out, version=__version__)
+
+    simulations = _unique(sim for builder in sections for sim in builder.simulations(config))
+    progress.simulations(simulations)
+    report.outcomes = run_simulations(simulations, config.runs, config.seed, progress.simulation_started,
+                                      progress.simulation_done, workers=workers)
+    results = Results(report.outcomes)
+    report.sections = [builder.section(results, config) for builder in sections]
+
+    blocks = [f for s in report.sections for f in s.figures] if draw_figures else []
+    progress.figures([f.name for f in blocks])
+    for block in blocks:
+        try:
+            fig = block.draw()
+            report.figure_files[block.name] = figures.save(fig, figure_dir, block.name)
+            progress.figure_done(block.name)
+        except Exception as exc:  # noqa: BLE001 - one broken figure must not lose the report
+            report.figure_errors[block.name] = f"{type(exc).__name__}: {exc}"
+            progress.figure_done(block.name, report.figure_errors[block.name])
+
+    texts = {
+        "metrics.csv": render.metrics_csv(report),
+        "metrics.json": render.metrics_json(report),
+        "sweep.csv": render.sweep_csv(report),
+        "report.md": render.markdown(report),
+        "report.html": render.to_html(report, figure_dir),
+    }
+    for name, text in texts.items():
+        if text is not None:
+            (out / name).write_text(text, encoding="utf-8")
+            report.files.append(out / name)
+    return report
