@@ -35,9 +35,18 @@ def _verdict_rows(report):
     return [(s.verdict.claim, s.verdict.verdict, s.verdict.because) for s in report.sections if s.verdict]
 
 
+def _figure_order(name):
+    """Thesis figures by number (fig-4.2 before fig-4.10), then the report's own."""
+    numbers = re.fullmatch(r"fig-(\d+)\.(\d+)", name)
+    return (0, int(numbers[1]), int(numbers[2]), "") if numbers else (1, 0, 0, name)
+
+
+def _figures(report):
+    return sorted(((f, s) for s in report.sections for f in s.figures), key=lambda fs: _figure_order(fs[0].name))
+
+
 def _figure_rows(report):
-    return [(f.caption.split(":")[0], s.title, f"figures/{f.name}.png, figures/{f.name}.svg")
-            for s in report.sections for f in s.figures]
+    return [(f.caption.split(":")[0], s.title, f"figures/{f.name}.png, figures/{f.name}.svg") for f, s in _figures(report)]
 
 
 def _experiment_rows(report):
@@ -138,10 +147,13 @@ def to_html(report, figure_dir):
     if not report.ok:
         parts.append(f'<p class="problem"><strong>Incomplete:</strong> {_inline("; ".join(report.problems))}</p>')
     parts.append("<h2>Verdicts</h2>" + _html_table(("claim", "verdict", "the numbers"), _verdict_rows(report)))
+    links = "".join(f'<tr><td><a href="#{html.escape(f.name)}">{_inline(f.caption.split(":")[0])}</a></td>'
+                    f'<td>{_inline(s.title)}</td><td>figures/{html.escape(f.name)}.png, .svg</td></tr>' for f, s in _figures(report))
     parts.append("<h2>Figures</h2><p>Every figure of the thesis's Chapter 4 and Fig. 5.1, redrawn from our simulations with "
                  "the thesis's three panels: (a) position, (b) angular velocity, (c) linear velocity. The PNG and SVG files are "
                  "in the report's <code>figures</code> folder.</p>"
-                 + _html_table(("figure", "section", "files"), _figure_rows(report)))
+                 '<div class="scroll"><table><thead><tr><th>figure</th><th>section</th><th>files</th></tr></thead>'
+                 f"<tbody>{links}</tbody></table></div>")
     for s in report.sections:
         parts.append(f'<h2 id="{html.escape(s.key)}">{_inline(s.title)}</h2>')
         if s.error:
@@ -156,7 +168,7 @@ def to_html(report, figure_dir):
                 files = report.figure_files.get(block.name)
                 if files:
                     data = base64.b64encode((figure_dir / files[0]).read_bytes()).decode("ascii")
-                    parts.append(f'<figure><img alt="{html.escape(block.caption)}" src="data:image/png;base64,{data}">'
+                    parts.append(f'<figure id="{html.escape(block.name)}"><img alt="{html.escape(block.caption)}" src="data:image/png;base64,{data}">'
                                  f"<figcaption>{_inline(block.caption)}</figcaption></figure>")
                 else:
                     parts.append(f"<p><em>{_inline(block.caption)}</em> (figure not drawn)</p>")
