@@ -303,7 +303,7 @@ def _claim2(results, config):
                         f"peak |dv/dt| {d['backstepping_peak_accel']:.0f} vs {d['bioinspired_peak_accel']:.1f} m/s²" for d in data)
     intro = Text("The three noise-free circle experiments, both controllers (C1 = 1, C2 = 2, C3 = 4, A = 4, B = 3, D = 2). "
                  "The robot starts at rest, so the first command is a speed jump; peak |dv/dt| includes that step "
-                 f"(over dt = {results[f'circle-1/backstepping'].dt:g} s). With the soft start v_d(0) = 0, so backstepping's first "
+                 f"(over dt = {results['circle-1/backstepping'].dt:g} s). With the soft start v_d(0) = 0, so backstepping's first "
                  "command is exactly C1·e_X(0) (3.1), and the shunting neuron's first output is dt·B·e_X(0) (3.10): "
                  + ", ".join(f"{d['shunting_first_step']:.3f}" for d in data) + " m/s here.")
     table = Table(("experiment", "e_X(0) (m)", "C1·e_X(0) (m/s)", "backstepping v(0) (m/s)", "bioinspired v(0) (m/s)",
