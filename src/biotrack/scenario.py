@@ -8,6 +8,7 @@ names the scenario, the dotted key and the rule. The thesis's experiments ship a
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -35,6 +36,8 @@ from .references import REFERENCE_TYPES, Reference
 from .robot import DifferentialDrive
 
 Number = float
+MAX_STEPS = 10**9
+"""The most control steps a scenario may have (T / dt): a run's history takes ~100 bytes a step."""
 Covariance = Any  # a number (that variance on each axis), 3 variances, or a 3x3 matrix
 Vector3 = tuple
 
@@ -50,6 +53,8 @@ def _check_value(key, value, kind):
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"{key} must be an integer, got {value!r}")
+        if not -(2**63) <= value < 2**63:
+            raise ValueError(f"{key} must be a 64-bit integer (as TOML's are), got {value!r}")
         return value
     if kind is str:
         if not isinstance(value, str):
@@ -67,11 +72,24 @@ def _check_value(key, value, kind):
         if isinstance(value, bool) or not isinstance(value, (int, float, list, tuple)):
             raise ValueError(f"{key} must be a variance (number), a list of variances or a matrix, got {value!r}")
         if isinstance(value, (list, tuple)):
+            rows = [row for row in value if isinstance(row, (list, tuple))]
+            if rows and (len(rows) != len(value) or len({len(row) for row in rows}) != 1):
+                raise ValueError(f"{key} must be a variance (number), a list of variances or a matrix (a list of equal rows), got {value!r}")
             flat = [v for row in value for v in (row if isinstance(row, (list, tuple)) else [row])]
-            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat):
+            if not all(_is_number(v) for v in flat):
                 raise ValueError(f"{key} must hold numbers only, got {value!r}")
         return value
     return value
+
+
+def _dotted(section, key):
+    """A key as the messages name it: section.key, the key quoted when it is not a plain word."""
+    name = key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else repr(key)
+    return name if section is None else f"{section}.{name}"
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _build(cls, data, section):
@@ -82,7 +100,7 @@ def _build(cls, data, section):
     values = {}
     for key, value in data.items():
         if key not in known:
-            raise ValueError(f"{section}.{key} is not a known key (known: {', '.join(sorted(known))})")
+            raise ValueError(f"{_dotted(section, key)} is not a known key (known: {', '.join(sorted(known))})")
         values[key] = _check_value(f"{section}.{key}", value, known[key].type)
     try:
         return cls(**values)
@@ -291,6 +309,11 @@ class Scenario:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         if self.dt > self.T:
             raise ValueError(f"dt must not exceed T, got dt = {self.dt!r} and T = {self.T!r}")
+        steps = self.T / self.dt
+        if not steps <= MAX_STEPS:
+            raise ValueError(f"T / dt must be at most {MAX_STEPS:.0e} steps, got T = {self.T!r} and dt = {self.dt!r}")
+        if abs(steps - round(steps)) > 1e-6 * steps:
+            raise ValueError(f"T must be a whole number of steps dt, got T = {self.T!r} and dt = {self.dt!r} (T / dt = {steps:.6g})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         self.filter.build(self.noise)
@@ -332,7 +355,7 @@ class Scenario:
             raise ValueError(f"reference must be a table with a type ({', '.join(REFERENCE_TYPES)})")
         ref = dict(ref)
         kind = ref.pop("type")
-        if kind not in REFERENCE_TYPES:
+        if not isinstance(kind, str) or kind not in REFERENCE_TYPES:
             raise ValueError(f"reference.type must be one of {', '.join(REFERENCE_TYPES)}, got {kind!r}")
         values["reference"] = _build(REFERENCE_TYPES[kind], ref, "reference")
         if "start" not in doc:
@@ -341,7 +364,7 @@ class Scenario:
         for key, value in doc.items():
             if key not in top:
                 known = sorted([*top, "reference", *sections])
-                raise ValueError(f"{key} is not a known key (known: {', '.join(known)})")
+                raise ValueError(f"{_dotted(None, key)} is not a known key (known: {', '.join(known)})")
             values[key] = _check_value(key, value, top[key])
         values.setdefault("name", "scenario")
         return cls(**values)
@@ -415,7 +438,11 @@ def read_document(folder, kind, name_or_path):
     if shipped.is_file():
         source, content = repr(text), shipped.read_text()
     elif Path(text).is_file():
-        source, content = f"file '{text}'", Path(text).read_text()
+        source = f"file '{text}'"
+        try:
+            content = Path(text).read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{kind} {source}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     else:
         raise ValueError(f"{kind} {text!r}: no such shipped {kind} ({', '.join(shipped_names(folder))}) or file")
     try:

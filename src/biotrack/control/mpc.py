@@ -116,10 +116,10 @@ class MPC(Controller):
     soft_start_tau: float = 0.0
 
     def __post_init__(self):
-        for name in ("horizon", "max_iterations"):
+        for name, most in (("horizon", 1000), ("max_iterations", 10**6)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"controller.{name} must be an integer >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= most:
+                raise ValueError(f"controller.{name} must be an integer >= 1 and <= {most}, got {value!r}")
         check_gains("controller", step=self.step, w_max=self.w_max, q_position=self.q_position)
         check_nonnegative("controller", q_heading=self.q_heading, r_speed=self.r_speed, r_rate=self.r_rate, soft_start_tau=self.soft_start_tau)
         if not (math.isfinite(self.v_min) and math.isfinite(self.v_max) and self.v_min < self.v_max):

@@ -191,12 +191,21 @@ def _ukf_innovation_batch(x, P, z, h, params, R, Wm, Wc, scale, x_angles, z_angl
 # ---- the interface ---------------------------------------------------------------------------
 
 
+MAX_VARIANCE = 1e100
+"""The largest covariance entry accepted: beyond it the filters' sums and products could overflow."""
+
+
 def check_covariance(name, value, size, allow_singular=True):
     """A square symmetric positive semi-definite (or definite) matrix of shape (size, size).
 
     A number means that variance on each axis, a vector of ``size`` the diagonal.
     """
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):  # ragged lists, strings
+        raise ValueError(f"{name} must be a number, {size} variances or a {size}x{size} matrix, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
     if arr.ndim == 0:
         arr = np.eye(size) * arr
     elif arr.ndim == 1 and arr.shape == (size,):
@@ -205,12 +214,15 @@ def check_covariance(name, value, size, allow_singular=True):
         raise ValueError(f"{name} must be a number, {size} variances or a {size}x{size} matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite")
+    if np.abs(arr).max(initial=0.0) > MAX_VARIANCE:
+        raise ValueError(f"{name} must have entries of at most {MAX_VARIANCE:.0e} (a standard deviation of 1e50), got {np.abs(arr).max():.3g}")
     if np.any(np.diag(arr) < 0):
         raise ValueError(f"{name} is a covariance (variances on the diagonal) and must not be negative")
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-15):
         raise ValueError(f"{name} must be symmetric")
-    smallest = np.linalg.eigvalsh(arr).min()
-    tol = 1e-12 * max(1.0, np.abs(arr).max())
+    largest = np.abs(arr).max()
+    smallest = np.linalg.eigvalsh(arr / largest).min() * largest if largest > 0 else 0.0  # scaled: no overflow near 1e308
+    tol = 1e-12 * max(1.0, largest)
     if smallest < -tol or (not allow_singular and smallest <= tol):
         rule = "positive semi-definite" if allow_singular else "positive definite"
         raise ValueError(f"{name} must be {rule} (smallest eigenvalue {smallest:.3g})")
