@@ -8,9 +8,9 @@ from .estimation.health import StepStatus
 from .metrics import Metrics
 from .results import SimResult
 from .scenario import Scenario, load_scenario, shipped_scenarios
-from .sim import simulate
+from .sim import simulate, simulate_metrics
 from .tracker import Tracker
 
 __version__ = "0.1.0"
 
-__all__ = ["Metrics", "Scenario", "SimResult", "StepStatus", "load_scenario", "shipped_scenarios", "simulate", "Tracker", "__version__"]
+__all__ = ["Metrics", "Scenario", "SimResult", "StepStatus", "load_scenario", "shipped_scenarios", "simulate", "simulate_metrics", "Tracker", "__version__"]

@@ -54,8 +54,14 @@ class _SourceDigestLocator(caching.UserProvidedCacheLocator):
 
 caching.CacheImpl._locator_classes.insert(0, _SourceDigestLocator)
 
-jit = numba.njit(cache=True)
-"""Compile a kernel (no Python objects inside, cached on disk between processes)."""
+jit = numba.njit(cache=True, error_model="numpy")
+"""Compile a kernel (no Python objects inside, cached on disk between processes).
+
+Arithmetic follows IEEE 754 as numpy's does (x / 0 is inf or nan, not ZeroDivisionError): kernels
+then have no hidden exception paths, which lets numba drop the reference counting of the arrays
+passed into a per-step kernel (atomic operations that would otherwise dominate a compiled step).
+"""
+
 
 vec = types.float64[::1]
 mat = types.float64[:, ::1]
@@ -72,4 +78,4 @@ MEASUREMENT_JACOBIAN_FN = types.FunctionType(mat(vec, vec))
 
 def kernel(signature):
     """Compile with a fixed signature (needed where model functions are arguments), cached."""
-    return numba.njit(signature, cache=True)
+    return numba.njit(signature, cache=True, error_model="numpy")

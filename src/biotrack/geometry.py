@@ -22,10 +22,13 @@ def wrap_scalar(a):
     """One angle wrapped into (-pi, pi]; an angle already there is returned as it is."""
     if -math.pi < a <= math.pi:
         return a
-    r = (math.pi - a) % TWO_PI  # in [0, 2pi], Python's sign convention
-    if r >= TWO_PI:  # rounding of a tiny negative remainder
+    # whole turns off without a division by fmod (compiled code may evaluate it before the test above)
+    r = a - TWO_PI * np.floor((a + math.pi) / TWO_PI)  # in [-pi, pi) but for rounding
+    if r <= -math.pi:
+        r += TWO_PI
+    elif r > math.pi:
         r -= TWO_PI
-    return math.pi - r
+    return r
 
 
 @jit

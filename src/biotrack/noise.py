@@ -7,6 +7,8 @@ i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or i
 
 import numpy as np
 
+from .rng import standard_normals
+
 
 def covariance_sqrt(C):
     """A matrix L with L L^T = C for a symmetric PSD C (Cholesky, or eigenvectors when C is singular)."""
@@ -31,6 +33,8 @@ def run_generator(seed, run, stream=0):
 def standard_draws(seed, runs, steps, width=6):
     """Standard normal draws of shape (len(runs), steps + 1, width), one generator per run.
 
-    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling.
+    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling. The
+    numbers are stream 0's (``run_generator``), drawn by the compiled generator of ``biotrack.rng``.
     """
-    return np.stack([run_generator(seed, int(r)).standard_normal((steps + 1, width)) for r in runs])
+    runs = np.asarray(runs)
+    return standard_normals(seed, runs, (steps + 1) * width).reshape(runs.size, steps + 1, width)

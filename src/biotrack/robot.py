@@ -19,16 +19,19 @@ def unicycle_step(x, y, theta, v, w, dt, exact_arc):
     Forward Euler (the thesis) or, with ``exact_arc``, the exact integral for (v, w) held over dt.
     Returns the new pose as a tuple; the heading is wrapped.
     """
-    if exact_arc and abs(w * dt) > 1e-9:
-        r = v / w
-        theta_new = theta + w * dt
-        x_new = x + r * (math.sin(theta_new) - math.sin(theta))
-        y_new = y - r * (math.cos(theta_new) - math.cos(theta))
-    else:
-        x_new = x + v * dt * math.cos(theta)
-        y_new = y + v * dt * math.sin(theta)
-        theta_new = theta + w * dt
+    if not (exact_arc and abs(w * dt) > 1e-9):
+        return euler_step(x, y, theta, math.cos(theta), math.sin(theta), v, w, dt)
+    r = v / w
+    theta_new = theta + w * dt
+    x_new = x + r * (math.sin(theta_new) - math.sin(theta))
+    y_new = y - r * (math.cos(theta_new) - math.cos(theta))
     return x_new, y_new, wrap_scalar(theta_new)
+
+
+@jit
+def euler_step(x, y, theta, cos_theta, sin_theta, v, w, dt):
+    """The forward Euler step of (2.50) given cos and sin of the heading (callers may have them already)."""
+    return x + v * dt * cos_theta, y + v * dt * sin_theta, wrap_scalar(theta + w * dt)
 
 
 @jit

@@ -11,9 +11,12 @@ Sensor faults (``biotrack.faults``) act on z_1, z_2, ... when the scenario has a
 
 import numpy as np
 
-from .estimation.health import StepStatus
+from . import loop, streaming
+from .estimation import NoFilter
+from .estimation.health import StepStatus, check_bad_covariance
 from .faults import FaultPlan
 from .geometry import wrap_angle
+from .metrics import Metrics
 from .noise import covariance_sqrt, standard_draws
 from .results import SimResult
 from .robot import tracking_error
@@ -42,22 +45,32 @@ def _run_ids(runs):
     return ids
 
 
-def simulate(scenario, runs=1, seed=None) -> SimResult:
-    """Simulate a scenario (a ``Scenario``, a shipped name or a file) for a batch of runs.
-
-    ``runs`` is a count or a list of run indices: run i gives the same numbers alone as in any batch.
-    ``seed`` defaults to the scenario's seed.
-    """
+def _setup(scenario, runs, seed):
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     ids = _run_ids(runs)
     seed = sc.seed if seed is None else seed
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return sc, ids, seed
+
+
+def simulate(scenario, runs=1, seed=None) -> SimResult:
+    """Simulate a scenario (a ``Scenario``, a shipped name or a file) for a batch of runs.
+
+    ``runs`` is a count or a list of run indices: run i gives the same numbers alone as in any batch.
+    ``seed`` defaults to the scenario's seed. Every signal of every step is kept; ``simulate_metrics``
+    keeps the metrics only, for many runs. The built-in components run in the compiled loop
+    (``biotrack.loop``), any other through the loop over steps below, which calls the components'
+    batch methods.
+    """
+    sc, ids, seed = _setup(scenario, runs, seed)
     n, steps, dt = ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     ref = sc.reference.sample(time)
     controller = sc.controller.build()
     filt = sc.filter.build(sc.noise)
+    if loop.supports(sc, controller, filt):
+        return _compiled(sc, controller, filt, ids, int(seed), time, ref)
     plant = sc.plant
 
     draws = plant.noise_draws(standard_draws(int(seed), ids, steps), int(seed), ids)
@@ -99,7 +112,11 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         x, P, updated = filt.update_with_status(x, P, meas[:, k + 1])
         est[:, k + 1], cov[:, k + 1], status[:, k + 1] = x, P, predicted | updated
 
-    wheels = np.stack(sc.robot.drive.wheel_speeds(v, w), axis=-1)
+    return _result(sc, seed, ids, time, ref, (pose, meas, est, cov, v, w, v_s, status), None if plan is None else plan.injected)
+
+
+def _result(sc, seed, ids, time, ref, histories, injected_faults):
+    pose, meas, est, cov, v, w, v_s, status = histories
     return SimResult(
         scenario=sc.to_dict(),
         seed=int(seed),
@@ -114,8 +131,35 @@ def simulate(scenario, runs=1, seed=None) -> SimResult:
         covariance=cov,
         v=v,
         w=w,
-        wheel_speeds=wheels,
+        wheel_speeds=np.stack(sc.robot.drive.wheel_speeds(v, w), axis=-1),
         v_s=v_s,
         measurement_status=status,
-        injected_faults=None if plan is None else plan.injected,
+        injected_faults=injected_faults,
     )
+
+
+def _compiled(sc, controller, filt, ids, seed, time, ref):
+    hist = loop.run_batch(sc, controller, filt, ids, seed, ref, record=True)[0]
+    if filt.__class__ is not NoFilter:
+        check_bad_covariance(hist[7], filt.on_bad_covariance, "filter")
+    if "v_s" not in controller.state_names:
+        hist = hist[:6] + (None,) + hist[7:]
+    return _result(sc, seed, ids, time, ref, hist, None)
+
+
+def simulate_metrics(scenario, runs=1, seed=None, chunk=1000) -> Metrics:
+    """The per-run metrics of ``simulate(scenario, runs, seed)``, without keeping any history.
+
+    In the compiled loop they are accumulated as each run goes (``biotrack.streaming``), so memory
+    grows with the number of runs only (a few hundred bytes a run); components the compiled loop does
+    not have run through ``simulate`` ``chunk`` runs at a time.
+    """
+    sc, ids, seed = _setup(scenario, runs, seed)
+    controller = sc.controller.build()
+    filt = sc.filter.build(sc.noise)
+    if loop.supports(sc, controller, filt):
+        time = np.arange(sc.steps + 1) * sc.dt
+        table = loop.run_batch(sc, controller, filt, ids, int(seed), sc.reference.sample(time), record=False)[1]
+        return Metrics({name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(streaming.NAMES)})
+    parts = [simulate(sc, ids[i : i + chunk], seed).metrics().per_run for i in range(0, ids.size, chunk)]
+    return Metrics({name: np.concatenate([p[name] for p in parts]) for name in parts[0]})

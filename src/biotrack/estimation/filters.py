@@ -280,6 +280,9 @@ class Filter:
         if self.on_bad_covariance not in ON_BAD_COVARIANCE:
             raise ValueError(f"filter.on_bad_covariance must be 'repair' or 'raise', got {self.on_bad_covariance!r}")
         object.__setattr__(self, "_gate", gate_thresholds(p, m.m))
+        object.__setattr__(self, "_pose", m.is_unicycle_pose)  # the thesis's model: the kernels of ``pose``
+        if self._pose:
+            object.__setattr__(self, "_pose_noise", (pose.sym6(self.Q), pose.sym6(self.R)))
 
     def _inputs(self, x, P, u=None, z=None):
         m = self.model
@@ -291,6 +294,19 @@ class Filter:
         if z is not None:
             out.append(_batch("z", z, (m.m,)))
         return out
+
+    def _by_rows(self, z, pose_update, general_update):
+        """An update over the runs: the thesis's model's own kernels for the runs whose z is finite
+        (``pose``), the general kernels for the others (and for every other model); each run's numbers
+        are those it gets alone."""
+        fast = np.isfinite(z).all(axis=1) if self._pose else np.zeros(z.shape[0], dtype=bool)
+        if fast.all() or not fast.any():
+            return (pose_update if fast.all() else general_update)(slice(None))
+        parts = [pose_update(fast), general_update(~fast)]
+        out = [np.empty((z.shape[0],) + a.shape[1:], dtype=a.dtype) for a in parts[0]]
+        for o, a, b in zip(out, *parts):
+            o[fast], o[~fast] = a, b
+        return tuple(out)
 
     def _checked(self, step, where):
         check_bad_covariance(step[2], self.on_bad_covariance, where)
@@ -323,12 +339,18 @@ class KalmanFilter(Filter):
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
+        if self._pose:
+            return self._checked(pose.ekf_predict_batch(x, P, u, check_time_step(dt), self._pose_noise[0]), "filter predict")
         return self._checked(_ekf_predict_batch(x, P, u, check_time_step(dt), m.f, m.F, m.params, self.Q), "filter predict")
 
     def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        step = _ekf_update_batch(x, P, z, m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate)
+        step = self._by_rows(
+            z,
+            lambda rows: pose.correct_batch(x[rows], P[rows], z[rows], self._pose_noise[1], self._gate[m.m]),
+            lambda rows: _ekf_update_batch(x[rows], P[rows], z[rows], m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate),
+        )
         return self._checked(step, "filter update")
 
     def _innovation(self, x, P, z):
@@ -359,17 +381,24 @@ class UnscentedKalmanFilter(Filter):
         super().__post_init__()
         Wm, Wc, scale = self.points.weights(self.model.n)
         object.__setattr__(self, "_weights", (Wm, Wc, float(scale)))
+        object.__setattr__(self, "_pose_weights", (pose.weights7(Wm), pose.weights7(Wc), float(scale)))
 
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
+        if self._pose:
+            return self._checked(pose.ukf_predict_batch(x, P, u, check_time_step(dt), self._pose_noise[0], *self._pose_weights), "filter predict")
         step = _ukf_predict_batch(x, P, u, check_time_step(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
         return self._checked(step, "filter predict")
 
     def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        step = _ukf_update_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate)
+        step = self._by_rows(
+            z,
+            lambda rows: pose.ukf_update_batch(x[rows], P[rows], z[rows], self._pose_noise[1], *self._pose_weights, self._gate[m.m]),
+            lambda rows: _ukf_update_batch(x[rows], P[rows], z[rows], m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate),
+        )
         return self._checked(step, "filter update")
 
     def _innovation(self, x, P, z):
@@ -400,3 +429,7 @@ class NoFilter:
         count = ok.sum(axis=-1)
         status = np.where(count == z.shape[-1], USED, np.where(count == 0, MISSING, PARTIAL)).astype(np.int8)
         return np.where(ok, z, x), P, status
+
+
+# The thesis's model has allocation-free kernels of its own (they repair a covariance with ``health``'s).
+from . import pose  # noqa: E402

@@ -54,6 +54,18 @@ class StateSpaceModel:
                 raise ValueError(f"model.{name} must have shape ({size},), got {mask.shape}")
             object.__setattr__(self, name, mask)
 
+    @property
+    def is_unicycle_pose(self):
+        """True for the thesis's model (``unicycle_pose_model``), which has kernels of its own (``pose``)."""
+        return (
+            self.f is unicycle_model
+            and self.h is pose_measurement
+            and self.F in (None, unicycle_jacobian)
+            and (self.n, self.m, self.nu) == (3, 3, 2)
+            and np.array_equal(self.state_angles, POSE_ANGLES)
+            and np.array_equal(self.meas_angles, POSE_ANGLES)
+        )
+
 
 @jit
 def pose_measurement(x, params):
