@@ -102,7 +102,7 @@ def test_the_files_and_figures(comparison, tmp_path):
         if p.suffix == ".png":
             assert matplotlib.image.imread(p).shape[0] > 100
     text = (tmp_path / "table.md").read_text()
-    for name in ("line-clean", "line-kicked", "eight-clean", "eight-kicked", "Mean rank by tracking_rmse"):
+    for name in ("line-clean", "line-kicked", "eight-clean", "eight-kicked", "Per condition, over the paths: mean rank / tracking_rmse (m)"):
         assert f"## {name}" in text
     import pandas as pd
 
@@ -146,3 +146,22 @@ def test_the_cli_writes_the_tables(tiny, tmp_path):
     assert "mean rank" in out.stdout and (tmp_path / "table.md").exists()
     bad = subprocess.run([sys.executable, "-m", "biotrack", "compare", "no-such-suite"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.startswith("error: suite") and "Traceback" not in bad.stderr
+
+
+def test_a_suite_narrows_by_name_and_refuses_unknown_names():
+    suite = load_suite("standard").subset(paths=["circle"], conditions=["clean", "kicked"], controllers=["mpc", "bioinspired"], filters=["none", "ukf"])
+    cells = {(c.scenario_name, c.controller, c.filter) for c in suite.cells()}
+    assert cells == {(f"circle-{k}", c, f) for k in ("clean", "kicked") for c in ("bioinspired", "mpc") for f in ("none", "ukf") if k != "clean" or f == "none"}
+    with pytest.raises(ValueError, match=r"no path named 'spiral' \(there are line, circle, ellipse, figure-eight\)"):
+        load_suite("standard").subset(paths=["spiral"])
+
+
+def test_controllers_of_your_own_are_checked_and_named(tiny):
+    from biotrack.control import SlidingMode
+
+    suite = load_suite(tiny).with_controllers({"smc": SlidingMode()})
+    assert [c.name for c in suite.controllers] == ["bs", "mpc", "smc"]
+    with pytest.raises(ValueError, match="a controller named 'bs' is there already"):
+        suite.with_controllers({"bs": SlidingMode()})
+    with pytest.raises(ValueError, match="controller object: has no initial_state"):
+        suite.with_controllers({"broken": object()})

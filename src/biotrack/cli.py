@@ -96,15 +96,19 @@ def _print_table(sc, result, metrics):
 @click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes (default: one per core).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field of every scenario.")
 @click.option("--no-figures", is_flag=True, help="Write the tables only.")
+@click.option("--path", "paths", multiple=True, help="Only this path of the suite (repeatable).")
+@click.option("--condition", "conditions", multiple=True, help="Only this condition (repeatable).")
+@click.option("--controller", "controllers", multiple=True, help="Only this controller (repeatable).")
+@click.option("--filter", "filters", multiple=True, help="Only this filter type (repeatable).")
 @_clean_errors
-def compare(suite, runs, seed, out, jobs, settings, no_figures):
+def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
     from rich.console import Console
     from rich.progress import Progress
 
     from .compare import load_suite, run_suite
 
-    s = load_suite(suite)
+    s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
     overrides = _overrides(settings)
     cells = len(s.cells(overrides))
     with Progress(transient=True) as bar:

@@ -13,6 +13,7 @@ numbers), so their differences are the components', not the luck of the draw.
 ``summary.csv``, ``runs.csv``, ``table.md`` and figures.
 """
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -22,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .control import check_controller
 from .metrics import METRICS, UNITS
 from .scenario import FilterConfig, Scenario, apply_overrides, load_scenario, read_document, shipped_names
 
-SUITE_KEYS = ("name", "description", "runs", "seed", "metrics", "rank_by", "filters", "common", "controller", "path", "condition")
+SUITE_KEYS = ("name", "description", "runs", "seed", "metrics", "rank_by", "headline", "filters", "common", "controller", "path", "condition")
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,7 @@ class Variant:
     overrides: dict = field(default_factory=dict)
     scenario: str = ""
     filters: tuple = ()
+    component: object = None  # a controller object of your own, used instead of the scenario's
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,7 @@ class Cell:
     controller: str
     filter: str
     scenario: Scenario
+    component: object = None
 
     @property
     def scenario_name(self):
@@ -96,6 +100,7 @@ class Suite:
     seed: int
     metrics: tuple
     rank_by: str
+    headline: tuple
     filters: tuple
     common: dict
     controllers: tuple
@@ -122,6 +127,10 @@ class Suite:
         rank_by = doc.get("rank_by", metrics[0] if metrics else "tracking_rmse")
         if rank_by not in metrics:
             _fail(source, f"rank_by must be one of the suite's metrics, got {rank_by!r}")
+        headline = tuple(doc.get("headline", (rank_by,)))
+        for m in headline:
+            if m not in metrics:
+                _fail(source, f"headline: {m!r} is not one of the suite's metrics")
         filters = tuple(doc.get("filters", ())) or FilterConfig.TYPES
         for f in filters:
             if f not in FilterConfig.TYPES:
@@ -136,6 +145,7 @@ class Suite:
             seed=seed,
             metrics=metrics,
             rank_by=rank_by,
+            headline=headline,
             filters=filters,
             common=common,
             controllers=_variants(source, doc, "controller"),
@@ -165,8 +175,38 @@ class Suite:
                         final["name"] = f"{path.name}-{condition.name}"
                         where = f"{path.name}-{condition.name}, {controller.name}, filter {filter_type}"
                         sc = Scenario.from_dict(final, source=repr(where))
-                        out.append(Cell(path.name, condition.name, controller.name, filter_type, sc))
+                        out.append(Cell(path.name, condition.name, controller.name, filter_type, sc, controller.component))
         return out
+
+    def subset(self, paths=None, controllers=None, conditions=None, filters=None):
+        """This suite narrowed to the named paths, controllers, conditions and filters (None: all)."""
+
+        def keep(kind, have, names):
+            if names is None:
+                return have
+            known = [v.name if isinstance(v, Variant) else v for v in have]
+            for n in names:
+                if n not in known:
+                    raise ValueError(f"suite {self.name!r}: no {kind} named {n!r} (there are {', '.join(known)})")
+            return tuple(v for v, k in zip(have, known) if k in names)
+
+        return dataclasses.replace(
+            self,
+            paths=keep("path", self.paths, paths),
+            controllers=keep("controller", self.controllers, controllers),
+            conditions=keep("condition", self.conditions, conditions),
+            filters=keep("filter", self.filters, filters),
+        )
+
+    def with_controllers(self, controllers):
+        """This suite with controllers of your own added, ``{name: controller object}`` (checked first)."""
+        taken = {c.name for c in self.controllers}
+        added = []
+        for name, controller in controllers.items():
+            if name in taken:
+                raise ValueError(f"suite {self.name!r}: a controller named {name!r} is there already")
+            added.append(Variant(name, component=check_controller(controller)))
+        return dataclasses.replace(self, controllers=self.controllers + tuple(added))
 
 
 def shipped_suites():
@@ -182,14 +222,14 @@ def load_suite(name_or_path="standard"):
 # ---- running -------------------------------------------------------------------------------------
 
 
-def _run_cell(doc, run_ids, seed, metrics):
+def _run_cell(doc, run_ids, seed, metrics, component=None):
     """Simulate runs of one cell (a scenario document, so that it crosses process boundaries as data).
 
     Returns the per-run metrics and, when run 0 is among them, its true path, the reference and w.
     """
     from .sim import simulate
 
-    result = simulate(Scenario.from_dict(doc), runs=list(run_ids), seed=seed)
+    result = simulate(Scenario.from_dict(doc), runs=list(run_ids), seed=seed, controller=component)
     per_run = result.metrics().per_run
     first = (result.true_pose[0], result.reference, result.w[0]) if run_ids[0] == 0 else None
     return {m: per_run[m] for m in metrics}, first
@@ -203,13 +243,16 @@ def _tasks(cells, runs):
     return slow + fast
 
 
-def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None):
+def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None, controllers=None):
     """Run every cell of a suite (a ``Suite`` or a name/path) for ``runs`` runs from ``seed``.
 
+    ``controllers`` adds controllers of your own, ``{name: controller object}``, next to the suite's.
     ``jobs`` processes share the work (None: one per core); ``progress(cell)`` is called as each cell
     finishes. The numbers do not depend on ``jobs`` or on the order the work finishes in.
     """
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
+    if controllers:
+        suite = suite.with_controllers(controllers)
     runs = suite.runs if runs is None else runs
     seed = suite.seed if seed is None else seed
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 2:
@@ -235,10 +278,10 @@ def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None
 
     if jobs <= 1:
         for task in tasks:
-            collect(task, _run_cell(docs[task[0]], task[1], seed, suite.metrics))
+            collect(task, _run_cell(docs[task[0]], task[1], seed, suite.metrics, cells[task[0]].component))
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_cell, docs[i], ids, seed, suite.metrics): (i, ids) for i, ids in tasks}
+            futures = {pool.submit(_run_cell, docs[i], ids, seed, suite.metrics, cells[i].component): (i, ids) for i, ids in tasks}
             for future in as_completed(futures):
                 collect(futures[future], future.result())
     per_run, first = [], []
@@ -320,6 +363,20 @@ class Comparison:
         best = df.loc[df.groupby(["scenario", "controller"])[self.suite.rank_by].idxmin()]
         return best.set_index(["scenario", "controller"])[[self.suite.rank_by, "filter"]]
 
+    def headline_markdown(self):
+        """Per controller-filter pair and condition, averaged over the paths: the rank and the headline
+        metrics (the table the README quotes)."""
+        s = self.suite
+        df = self.summary()
+        ranks = self.mean_ranks()
+        means = {m: df.pivot_table(index=["controller", "filter"], columns="condition", values=m, aggfunc="mean") for m in s.headline}
+        what = " / ".join(["rank", *(f"{m} ({UNITS[m]})" for m in s.headline)])
+        lines = [f"## Per condition, over the paths: mean {what}", "", _md_row(["controller", "filter", *ranks.columns]), _md_rule(2 + len(ranks.columns))]
+        for pair, row in ranks.iterrows():
+            cells = [" / ".join([f"{row[c]:.1f}", *(f"{means[m].loc[pair, c]:.3g}" for m in s.headline)]) if np.isfinite(row[c]) else "–" for c in ranks.columns]
+            lines.append(_md_row([*pair, *cells]))
+        return lines
+
     def to_markdown(self):
         """The tables as Markdown: mean ranks, the best of each controller per scenario, every scenario."""
         s = self.suite
@@ -329,10 +386,7 @@ class Comparison:
                  f"x filters {', '.join(s.filters)}), {self.runs} runs each, seed {self.seed} (every cell sees the same noise draws). "
                  f"Ranks order the controller-filter pairs of each scenario by mean {key} (1 = lowest); intervals are 95% "
                  "Student-t intervals of the mean.", ""]
-        ranks = self.mean_ranks()
-        lines += [f"## Mean rank by {key}, over the paths", "", _md_row(["controller", "filter", *ranks.columns]), _md_rule(2 + len(ranks.columns))]
-        for (controller, filt), row in ranks.iterrows():
-            lines.append(_md_row([controller, filt, *(f"{v:.1f}" if np.isfinite(v) else "" for v in row)]))
+        lines += self.headline_markdown()
         best = self.best_per_controller()
         scenarios = list(dict.fromkeys(c.scenario_name for c in self.cells))
         controllers = [c.name for c in s.controllers]

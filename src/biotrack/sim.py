@@ -12,6 +12,7 @@ Sensor faults (``biotrack.faults``) act on z_1, z_2, ... when the scenario has a
 import numpy as np
 
 from . import loop, streaming
+from .control import check_controller
 from .estimation import NoFilter
 from .estimation.health import StepStatus, check_bad_covariance
 from .faults import FaultPlan
@@ -54,21 +55,22 @@ def _setup(scenario, runs, seed):
     return sc, ids, seed
 
 
-def simulate(scenario, runs=1, seed=None) -> SimResult:
+def simulate(scenario, runs=1, seed=None, *, controller=None, filter=None) -> SimResult:
     """Simulate a scenario (a ``Scenario``, a shipped name or a file) for a batch of runs.
 
     ``runs`` is a count or a list of run indices: run i gives the same numbers alone as in any batch.
     ``seed`` defaults to the scenario's seed. Every signal of every step is kept; ``simulate_metrics``
     keeps the metrics only, for many runs. The built-in components run in the compiled loop
     (``biotrack.loop``), any other through the loop over steps below, which calls the components'
-    batch methods.
+    batch methods. ``controller`` and ``filter`` replace the scenario's own with objects of your own
+    (``docs/extending.md``); the controller is checked first.
     """
     sc, ids, seed = _setup(scenario, runs, seed)
     n, steps, dt = ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     ref = sc.reference.sample(time)
-    controller = sc.controller.build()
-    filt = sc.filter.build(sc.noise)
+    controller = sc.controller.build() if controller is None else check_controller(controller)
+    filt = sc.filter.build(sc.noise) if filter is None else filter
     if loop.supports(sc, controller, filt):
         return _compiled(sc, controller, filt, ids, int(seed), time, ref)
     plant = sc.plant

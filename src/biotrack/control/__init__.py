@@ -6,6 +6,7 @@ from .bioinspired import Bioinspired, bioinspired_law, shunting_step
 from .feedback_linearization import FeedbackLinearization, feedback_linearization_law, point_error
 from .limits import CommandLimits, limit_command
 from .mpc import MPC, plan_cost
+from .protocol import check_controller
 from .sliding_mode import SlidingMode, sliding_mode_law, sliding_variables
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "SlidingMode",
     "backstepping_law",
     "bioinspired_law",
+    "check_controller",
     "feedback_linearization_law",
     "limit_command",
     "plan_cost",
