@@ -103,7 +103,8 @@ def test_random_scenario_files_load_or_give_one_value_error(tmp_path, base, muta
 
 
 top_keys = st.one_of(st.sampled_from(TOP + list(SECTIONS) + ["reference"]), st.text(max_size=6))
-documents = st.dictionaries(top_keys, st.one_of(any_value, st.dictionaries(st.sampled_from([k.split(".")[-1] for k in KEYS]), any_value, max_size=6)), max_size=8)
+section_tables = st.dictionaries(st.sampled_from([k.split(".")[-1] for k in KEYS]), any_value, max_size=6)
+documents = st.dictionaries(top_keys, st.one_of(any_value, section_tables), max_size=8)
 
 
 @settings(max_examples=FUZZ_EXAMPLES, suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
@@ -119,7 +120,8 @@ def test_random_toml_documents_load_or_give_one_value_error(tmp_path, doc):
     assert biotrack.Scenario.from_dict(sc.to_dict()) == sc
 
 
-dotted = st.one_of(st.sampled_from(KEYS), st.text(max_size=12), st.lists(st.sampled_from(["filter", "noise", "x", "", "R", "type"]), min_size=1, max_size=4).map(".".join))
+key_parts = st.lists(st.sampled_from(["filter", "noise", "x", "", "R", "type"]), min_size=1, max_size=4)
+dotted = st.one_of(st.sampled_from(KEYS), st.text(max_size=12), key_parts.map(".".join))
 texts = st.one_of(st.text(max_size=12), st.sampled_from(["1", "-1", "0", "nan", "inf", "true", "[1, 2]", "[[1e-4]]", "{a = 1}", "'ukf'",
                                                          "1e999", "[1, 'a']", "2.0", "[0, 0, nan]", "ukf", "julier", "[]"]))
 
