@@ -4,10 +4,20 @@ import pytest
 import biotrack
 
 
-@pytest.mark.parametrize("name", ["line-noise", "circle-noise", "circle-1"])
-def test_the_online_tracker_reproduces_the_simulated_commands(name):
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [
+        ("line-noise", {}),
+        ("circle-noise", {}),
+        ("circle-1", {}),
+        ("circle-noise", {"filter.type": "svsf"}),
+        ("circle-noise", {"filter.type": "adaptive_ukf"}),
+        ("circle-noise", {"filter.type": "particle", "filter.particles": 64}),  # seeded as run 0
+    ],
+)
+def test_the_online_tracker_reproduces_the_simulated_commands(name, overrides):
     """Equal to rounding: the tracker predicts over t_k - t_(k-1), which differs from dt in the last bits."""
-    sc = biotrack.load_scenario(name, {"T": 2.0})
+    sc = biotrack.load_scenario(name, {"T": 2.0, **overrides})
     r = biotrack.simulate(sc)
     tracker = biotrack.Tracker.from_scenario(sc)
     for k in range(sc.steps):

@@ -63,7 +63,8 @@ def run(scenario, runs, seed, settings, as_json, save):
     metrics = result.metrics()
     if save:
         result.save(save)
-    consistency = None if sc.filter.type == "none" else result.consistency()  # NEES / NIS against chi-square
+    replayable = sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
+    consistency = result.consistency() if replayable else None  # NEES / NIS against chi-square
     if as_json:
         click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict(),
                                "consistency": None if consistency is None else consistency.to_dict()}))

@@ -151,6 +151,9 @@ def consistency(result, probability=0.95):
     if sc.filter.type == "none":
         raise ValueError(f"scenario {result.name!r}: consistency needs a filter (filter.type is 'none')")
     filt = sc.filter.build(sc.noise)
+    if not filt.replayable:
+        raise ValueError(f"scenario {result.name!r}: consistency re-runs the filter from the stored estimate and covariance, "
+                         f"and the {sc.filter.type} filter carries more state than that")
     nees = _normalised_squares(pose_residual(result.true_pose, result.estimate), result.covariance)
     runs, steps = result.v.shape
     nis = np.full((runs, steps), np.nan)

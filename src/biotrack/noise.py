@@ -30,6 +30,19 @@ def run_generator(seed, run, stream=0):
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
 
 
+FILTER_STREAM = 1
+"""A filter's random numbers (the particle filter's) for run i, step k: ``spawn_key=(i, FILTER_STREAM, k)``."""
+
+
+def filter_generator(seed, run, step):
+    """The generator of a filter's draws at ``step`` of run ``run``, independent of the plant's noise.
+
+    Keyed by (run, step), so the draws of run i are the same alone as in any batch, and a filter state
+    gives the same next state however often it is stepped.
+    """
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run, FILTER_STREAM, step))))
+
+
 def standard_draws(seed, runs, steps, width=6):
     """Standard normal draws of shape (len(runs), steps + 1, width), one generator per run.
 

@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NewType
 
 import numpy as np
 import tomli_w
@@ -24,9 +24,12 @@ from .control.base import check_gains
 from .control.limits import CommandLimits
 from .estimation import (
     ON_BAD_COVARIANCE,
+    AdaptiveUKF,
     ExtendedKalmanFilter,
     NoFilter,
+    ParticleFilter,
     SigmaPoints,
+    SmoothVariableStructureFilter,
     UnscentedKalmanFilter,
     check_covariance,
     unicycle_pose_model,
@@ -39,6 +42,7 @@ Number = float
 MAX_STEPS = 10**9
 """The most control steps a scenario may have (T / dt): a run's history takes ~100 bytes a step."""
 Covariance = Any  # a number (that variance on each axis), 3 variances, or a 3x3 matrix
+PerAxis = NewType("PerAxis", object)  # a number (the same on each axis) or 3 numbers
 Vector3 = tuple
 
 
@@ -68,6 +72,11 @@ def _check_value(key, value, kind):
         if not all(math.isfinite(v) for v in value):
             raise ValueError(f"{key} must be finite, got {value!r}")
         return tuple(float(v) for v in value)
+    if kind is PerAxis:
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+            raise ValueError(f"{key} must be a finite number or a list of finite numbers, got {value!r}")
+        return list(value) if isinstance(value, (list, tuple)) else value
     if kind is Covariance:
         if isinstance(value, bool) or not isinstance(value, (int, float, list, tuple)):
             raise ValueError(f"{key} must be a variance (number), a list of variances or a matrix, got {value!r}")
@@ -208,7 +217,13 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """``filter``: the estimator in the loop. Q, R and P0 default to the noise's Q and R (matched)."""
+    """``filter``: the estimator in the loop. Q, R and P0 default to the noise's Q and R (matched).
+
+    Each filter reads its own keys: the UKFs the sigma points (``points``, ``kappa``, ``alpha``,
+    ``beta``); the SVSF ``psi`` (boundary layer, m, m, rad; default three standard deviations of the
+    filter's R per axis), ``gamma`` and ``layer``; the adaptive UKF ``adapt`` and ``forgetting``; the
+    particle filter ``particles``, ``resample_threshold``, ``likelihood`` and ``dof``.
+    """
 
     type: str = "none"
     points: str = "julier"
@@ -220,7 +235,16 @@ class FilterConfig:
     P0: Covariance = None
     gate_probability: float = None
     on_bad_covariance: str = "repair"
-    TYPES: ClassVar[tuple] = ("none", "ekf", "ukf")
+    psi: PerAxis = None
+    gamma: float = 0.1
+    layer: str = "fixed"
+    adapt: str = "Q"
+    forgetting: float = 0.99
+    particles: int = 500
+    resample_threshold: float = 0.5
+    likelihood: str = "gaussian"
+    dof: float = 4.0
+    TYPES: ClassVar[tuple] = ("none", "ekf", "ukf", "svsf", "adaptive_ukf", "particle")
 
     def __post_init__(self):
         if self.type not in self.TYPES:
@@ -249,7 +273,17 @@ class FilterConfig:
         health = {"gate_probability": self.gate_probability, "on_bad_covariance": self.on_bad_covariance}
         if self.type == "ekf":
             return ExtendedKalmanFilter(model=model, Q=Q, R=R, **health)
+        if self.type == "svsf":
+            psi = 3.0 * np.sqrt(np.diag(R)) if self.psi is None else self.psi
+            return SmoothVariableStructureFilter(model=model, Q=Q, R=R, psi=psi, gamma=self.gamma, layer=self.layer, **health)
+        if self.type == "particle":
+            return ParticleFilter(
+                model=model, Q=Q, R=R, particles=self.particles, resample_threshold=self.resample_threshold,
+                likelihood=self.likelihood, dof=self.dof, **health,
+            )
         points = SigmaPoints(self.points, self.kappa, self.alpha, self.beta)
+        if self.type == "adaptive_ukf":
+            return AdaptiveUKF(model=model, Q=Q, R=R, points=points, adapt=self.adapt, forgetting=self.forgetting, **health)
         return UnscentedKalmanFilter(model=model, Q=Q, R=R, points=points, **health)
 
     def initial_covariance(self, noise: NoiseConfig):

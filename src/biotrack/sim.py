@@ -6,6 +6,7 @@ takes process noise lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+
 predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement z_0
 with covariance P0. The plant (``plants.py``) executes the commands, with any disturbance the scenario
 asks for (model mismatch, heavy-tailed noise, a kick, a spread start). Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
+The filter's ``FilterState`` goes through ``start`` / ``predict_state`` / ``update_state``, seeded per run.
 Sensor faults (``biotrack.faults``) act on z_1, z_2, ... when the scenario has any.
 """
 
@@ -93,12 +94,12 @@ def simulate(scenario, runs=1, seed=None, *, controller=None, filter=None) -> Si
 
     pose[:, 0] = plant.start_poses(sc.start, int(seed), ids)
     meas[:, 0] = _add_noise(pose[:, 0], sensor[:, 0])
-    x = plant.initial_estimate(meas[:, 0])
-    P = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3)).copy()
-    est[:, 0], cov[:, 0], status[:, 0] = x, P, StepStatus.USED
+    P0 = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3))
+    belief = filt.start(plant.initial_estimate(meas[:, 0]), P0, seed=int(seed), runs=ids)
+    est[:, 0], cov[:, 0], status[:, 0] = belief.x, belief.P, StepStatus.USED
     state = controller.initial_state(n)
     for k in range(steps):
-        error = tracking_error(ref.pose[k], x)
+        error = tracking_error(ref.pose[k], belief.x)
         v[:, k], w[:, k], state = controller.command(time[k], error, ref.v_d[k], ref.w_d[k], state, dt)
         if sc.limits.active:  # against the previous command sent, from rest before the first
             v[:, k], w[:, k] = sc.limits.apply(v[:, k], w[:, k], v[:, k - 1] if k else 0.0, w[:, k - 1] if k else 0.0, dt)
@@ -110,9 +111,9 @@ def simulate(scenario, runs=1, seed=None, *, controller=None, filter=None) -> Si
         else:
             z = _add_noise(pose[:, k + 1], sensor[:, k + 1] + plan.offset[:, k + 1])
             meas[:, k + 1] = plan.apply(k + 1, z, meas)
-        x, P, predicted = filt.predict_with_status(x, P, np.stack([v[:, k], w[:, k]], axis=1), dt)
-        x, P, updated = filt.update_with_status(x, P, meas[:, k + 1])
-        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = x, P, predicted | updated
+        predicted = filt.predict_state(belief, np.stack([v[:, k], w[:, k]], axis=1), dt)
+        belief = filt.update_state(predicted, meas[:, k + 1])
+        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, predicted.status | belief.status
 
     return _result(sc, seed, ids, time, ref, (pose, meas, est, cov, v, w, v_s, status), None if plan is None else plan.injected)
 

@@ -22,10 +22,12 @@ class Tracker:
 
     ``dt`` is the nominal control period (s): the controller's internal states (the shunting neuron)
     integrate over it, while the filter predicts over the time that actually passed between calls.
+    ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
     """
 
-    def __init__(self, reference, controller, filter=None, P0=None, dt=0.01, limits=None):
+    def __init__(self, reference, controller, filter=None, P0=None, dt=0.01, limits=None, seed=0):
         self.dt = check_time_step(dt)
+        self.seed = seed
         self.reference = reference
         self.controller = controller
         self.limits = limits if limits is not None else CommandLimits()
@@ -39,12 +41,11 @@ class Tracker:
     def from_scenario(cls, scenario):
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits)
+        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed)
 
     def reset(self):
         """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
-        self._x = None
-        self._P = self._P0[None].copy()
+        self._belief = None  # the filter's FilterState
         self._t = None
         self._u = None
         self._state = self.controller.initial_state(1)
@@ -64,11 +65,11 @@ class Tracker:
     @property
     def estimate(self):
         """The filter's pose estimate (x, y, theta), or None before the first step."""
-        return None if self._x is None else self._x[0].copy()
+        return None if self._belief is None else self._belief.x[0].copy()
 
     @property
     def covariance(self):
-        return self._P[0].copy()
+        return self._P0.copy() if self._belief is None else self._belief.P[0].copy()
 
     def step(self, t, z):
         """Filter the measurement z = (x, y, theta) taken at time t (s) and return the command (v, w).
@@ -89,34 +90,35 @@ class Tracker:
         z = np.asarray(z, dtype=float)
         if z.shape != (3,):
             raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
-        if self._x is None:
+        if self._belief is None:
             if not np.all(np.isfinite(z)):  # nothing to start from: stay at rest until a whole pose arrives
                 self._status = StepStatus.MISSING
                 return 0.0, 0.0
-            self._x = z[None].copy()
+            self._belief = self.filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
             self._status = StepStatus.USED
         else:
             dt = t - self._t
             if not dt > 0:
                 raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
-            x, P, status = self.filter.predict_with_status(self._x, self._P, self._u, dt)
-            if np.all(np.isfinite(x)) and np.all(np.isfinite(P)):  # else: stop, below
-                x, P, updated = self.filter.update_with_status(x, P, z[None])
-                status = status | updated
-            self._x, self._P, self._status = x, P, StepStatus(int(status[0]))
+            belief = self.filter.predict_state(self._belief, self._u, dt)
+            status = belief.status
+            if np.all(np.isfinite(belief.x)) and np.all(np.isfinite(belief.P)):  # else: stop, below
+                belief = self.filter.update_state(belief, z[None])
+                status = status | belief.status
+            self._belief, self._status = belief, StepStatus(int(status[0]))
         elapsed = self.dt if self._t is None else t - self._t
         self._t = t
-        self._stopped = not (np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._P)))
+        self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
         if not self._stopped:
             ref = self.reference.sample(np.array([t]))
-            error = tracking_error(ref.pose, self._x)
+            error = tracking_error(ref.pose, self._belief.x)
             v, w, state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
             if self.limits.active:
                 previous = np.zeros((1, 2)) if self._u is None else self._u
                 v, w = self.limits.apply(v, w, previous[:, 0], previous[:, 1], elapsed)
             self._stopped = not (math.isfinite(v[0]) and math.isfinite(w[0]) and np.all(np.isfinite(state)))
         if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
-            self._x, self._P = None, self._P0[None].copy()
+            self._belief = None
             self._u = np.zeros((1, 2))
             return 0.0, 0.0
         self._state = state

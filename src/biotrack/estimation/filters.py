@@ -4,6 +4,8 @@ Every filter is a frozen record of its model and noise covariances with two pure
 ``predict(x, P, u, dt)`` and ``update(x, P, z)``, over x of shape (runs, n) and P of shape
 (runs, n, n); each returns new arrays. Q and R are covariances, i.e. *variances* on the diagonal,
 as in the thesis. The formulas are the kernels at the top of this module, one robot at a time.
+A loop steps them through ``start`` / ``predict_state`` / ``update_state`` (``state.py``), which
+filters that carry more than (x, P) (SVSF, adaptive UKF, particle filter) override.
 """
 
 from dataclasses import dataclass, field
@@ -38,6 +40,7 @@ from .health import (
 from .kalman import gated_correct, linear_predict
 from .models import StateSpaceModel, linear_f, unicycle_pose_model
 from .sigma_points import SigmaPoints, sigma_points
+from .state import Stepwise
 
 # ---- one robot -------------------------------------------------------------------------------
 # Each step returns (x, P, status) with the codes of ``health``: a predict's status is 0 or REPAIRED;
@@ -82,9 +85,12 @@ def unscented_transform(Y, Wm, Wc, noise, angles):
     """Mean and covariance of the points Y (2.40-2.41, 2.43-2.44), angles averaged on the circle."""
     mean = weighted_mean(Y, Wm, angles)
     cov = noise.copy()
+    n = mean.size
     for i in range(Y.shape[0]):
         d = residual(Y[i], mean, angles)
-        cov += Wc[i] * np.outer(d, d)
+        for a in range(n):  # cov += Wc_i d d^T, without a temporary per point (the particle filter has many)
+            for b in range(n):
+                cov[a, b] += Wc[i] * (d[a] * d[b])
     return mean, cov
 
 
@@ -250,7 +256,7 @@ def gate_thresholds(probability, m):
 
 
 @dataclass(frozen=True)
-class Filter:
+class Filter(Stepwise):
     """Common part of the model-based filters: the model, its covariances and what to do with bad data.
 
     ``gate_probability`` (None: no gate) turns on the chi-square outlier gate: a measurement whose NIS
@@ -407,7 +413,7 @@ class UnscentedKalmanFilter(Filter):
 
 
 @dataclass(frozen=True)
-class NoFilter:
+class NoFilter(Stepwise):
     """No estimation: the controller sees the raw measurement (which must be the full state).
 
     A non-finite component of z keeps the previous value of that component (PARTIAL, or MISSING).
