@@ -150,3 +150,23 @@ def reproduce(out, runs, seed, jobs):
 
     report = run_report(out, runs, seed, workers=jobs or os.cpu_count() or 1)
     sys.exit(0 if report.ok else 1)
+
+
+@main.command("future-work")
+@click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per arm.")
+@click.option("--seed", default=1, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field in every arm, e.g. T=5.")
+@click.option("--out", type=click.Path(dir_okay=False, writable=True), help="Also write the Markdown to this file.")
+@_clean_errors
+def future_work(runs, seed, settings, out):
+    """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
+    the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
+    from pathlib import Path
+
+    from .future_work import future_work as answer
+    from .future_work import to_markdown
+
+    text = to_markdown(answer(runs=runs, seed=seed, overrides=_overrides(settings)))
+    if out:
+        Path(out).write_text(text + "\n")
+    click.echo(text)

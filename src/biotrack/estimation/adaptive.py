@@ -13,6 +13,11 @@ Q_k the next prediction. The averages can leave the PSD cone (they hold differen
 estimate is symmetrised and its eigenvalues raised to a floor, 0 for Q and a thousandth of the given
 R's smallest eigenvalue for R (so S stays invertible). With ``adapt="none"`` the estimates stay at the
 given Q and R and the filter is the UKF.
+
+Adapting Q and R together ("QR") is offered but is not identifiable from these zero-lag moments: any
+pair (Q, R) whose S matches the innovations' covariance is a fixed point (for a random walk with
+gain g both updates reduce to the one condition S_filter = S_true), so the joint estimates drift along
+that family; with R known from the sensor, adapting Q alone (the default) converges (the tests show it).
 """
 
 from dataclasses import dataclass

@@ -4,7 +4,8 @@
 the figures and writes ``report.md``, ``report.html`` (self-contained), ``metrics.csv``, ``metrics.json``,
 ``sweep.csv`` and ``figures/*.png|svg`` into ``out``. ``biotrack reproduce`` is its command line.
 
-The sections are ``sections.SECTIONS``; pass another list to add or replace parts of the report.
+The sections are ``SECTIONS``: the thesis's (``sections.SECTIONS``) and then the two future-work
+sections (``future_work.FUTURE_WORK``); pass another list to add or replace parts of the report.
 """
 
 from dataclasses import dataclass, field
@@ -12,7 +13,12 @@ from pathlib import Path
 
 from .document import Figure, Section, Table, Text, Verdict
 from .experiments import Simulation, run_simulations
-from .sections import SECTIONS, Content, ReportConfig, Results, SectionBuilder
+from .future_work import FUTURE_WORK
+from .sections import SECTIONS as THESIS_SECTIONS
+from .sections import Content, ReportConfig, Results, SectionBuilder
+
+SECTIONS = [*THESIS_SECTIONS, *FUTURE_WORK]
+"""The report's sections in order: the thesis's experiments and claims, then its future-work claims."""
 
 __all__ = ["Content", "Figure", "Progress", "Report", "ReportConfig", "Section", "SectionBuilder", "SECTIONS",
            "Simulation", "Table", "Text", "Verdict", "reproduce"]
