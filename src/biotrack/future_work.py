@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .metrics import mean_interval
 from .scenario import load_scenario
 from .sim import simulate
 
@@ -91,12 +92,8 @@ STUDIES = (
 )
 
 
-def interval(values):
-    """Mean and 95% interval of the mean (normal approximation) of per-run values."""
-    values = np.asarray(values, dtype=float)
-    mean = float(values.mean())
-    half = 1.96 * float(values.std(ddof=1)) / np.sqrt(values.size) if values.size > 1 else 0.0
-    return mean, mean - half, mean + half
+interval = mean_interval
+"""Mean and 95% interval of the mean of per-run values, as ``biotrack run`` prints them."""
 
 
 @dataclass(frozen=True)

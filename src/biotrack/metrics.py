@@ -80,6 +80,15 @@ UNITS = {
 }
 
 
+def mean_interval(values):
+    """Mean of per-run values and the 95% interval of the mean (normal approximation): (mean, lo, hi)."""
+    values = np.asarray(values, dtype=float)
+    std = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
+    half = 1.96 * std / np.sqrt(values.size)
+    mean = float(np.mean(values))
+    return mean, mean - half, mean + half
+
+
 @dataclass(frozen=True)
 class Metrics:
     """``per_run[name]`` is an array over the runs; ``summary()`` gives mean, std and a 95% interval."""
@@ -93,11 +102,9 @@ class Metrics:
         """Mean, standard deviation and the 95% interval of the mean (normal approximation) per metric."""
         out = {}
         for name, values in self.per_run.items():
-            n = values.size
-            std = float(np.std(values, ddof=1)) if n > 1 else 0.0
-            half = 1.96 * std / np.sqrt(n)
-            mean = float(np.mean(values))
-            out[name] = {"mean": mean, "std": std, "ci95": [mean - half, mean + half]}
+            mean, lo, hi = mean_interval(values)
+            std = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
+            out[name] = {"mean": mean, "std": std, "ci95": [lo, hi]}
         return out
 
     def to_dict(self):
