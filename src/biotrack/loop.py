@@ -180,14 +180,18 @@ def threads():
 
 
 def _in_threads(n, work):
-    """work(lo, hi) over 0..n-1 in about equal contiguous pieces, one a thread."""
+    """work(lo, hi) over the runs 0..n-1 in pieces that the threads take in turn as they finish.
+
+    Many small pieces (not one per thread) keep both cores busy on a shared machine, where one
+    thread may be held up; a piece is still thousands of robot-steps, so taking it costs nothing.
+    """
     count = max(1, min(threads(), n))
-    bounds = np.linspace(0, n, count + 1).astype(int)
     if count == 1:
         work(0, n)
         return
+    piece = max(1, min(256, -(-n // (8 * count))))
     with ThreadPoolExecutor(count) as pool:
-        for f in [pool.submit(work, int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]:
+        for f in [pool.submit(work, lo, min(lo + piece, n)) for lo in range(0, n, piece)]:
             f.result()
 
 

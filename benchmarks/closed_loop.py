@@ -1,0 +1,329 @@
+"""Speed of the thesis's closed loop (bioinspired control, Euler unicycle, process and measurement noise,
+UKF, metrics) in biotrack against the same loop written with filterpy, with JAX and with plain numpy.
+
+    pip install -e '.[bench]' && python benchmarks/closed_loop.py [--runs 10000] [--repeats 5]
+
+Each peer runs the same scenario (``circle-noise``: 1000 steps of 10 ms, Q = 1e-6, R = 1e-4, Julier
+points with kappa = 1) and is timed end to end, noise drawing included, after a warm-up call (so
+compile time is left out); the table gives the median of the repeats. The slow peers run fewer
+runs (stated in the table) and are scaled per robot-step; every loop is linear in runs x steps.
+Also timed: one control cycle (UKF predict + update + controller) of biotrack's online ``Tracker``
+against the same cycle written with filterpy.
+"""
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import biotrack
+from biotrack.noise import covariance_sqrt, run_generator
+
+SCENARIO = "circle-noise"
+
+
+def _median_time(fn, repeats):
+    fn()  # warm-up: compilation, caches
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _setup():
+    sc = biotrack.load_scenario(SCENARIO)
+    t = np.arange(sc.steps + 1) * sc.dt
+    ref = sc.reference.sample(t)
+    c = sc.controller
+    ramp = 1.0 - np.exp(-t / c.soft_start_tau) if c.soft_start_tau > 0 else np.ones_like(t)
+    Wm, Wc, scale = biotrack.estimation.SigmaPoints(sc.filter.points, sc.filter.kappa).weights(3)
+    return {
+        "sc": sc, "dt": sc.dt, "steps": sc.steps, "ref": ref.pose, "v_ff": ref.v_d * ramp, "w_ff": ref.w_d * ramp,
+        "gains": (c.C2, c.C3, c.A, c.B, c.D), "Q": sc.noise.Q_matrix, "R": sc.noise.R_matrix,
+        "L_Q": covariance_sqrt(sc.noise.Q_matrix), "L_R": covariance_sqrt(sc.noise.R_matrix),
+        "Wm": Wm, "Wc": Wc, "scale": scale, "start": np.array(sc.start),
+    }
+
+
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _control(e_x, e_y, e_th, v_ff, w_ff, v_s, gains, dt):
+    """The bioinspired law (3.5-3.10), written out for the peers."""
+    C2, C3, A, B, D = gains
+    f, g = max(e_x, 0.0), max(-e_x, 0.0)
+    v_s = min(max(v_s + dt * (-A * v_s + (B - v_s) * f - (D + v_s) * g), -D), B)
+    return v_s + v_ff * math.cos(e_th), w_ff + C2 * v_ff * e_y + C3 * v_ff * math.sin(e_th), v_s
+
+
+# ---- biotrack ------------------------------------------------------------------------------------
+
+
+def bench_biotrack(runs, repeats, threads=None):
+    sc = biotrack.load_scenario(SCENARIO)
+    if threads is not None:
+        os.environ["BIOTRACK_THREADS"] = str(threads)
+    try:
+        return _median_time(lambda: biotrack.simulate_metrics(sc, runs=runs), repeats) / (runs * sc.steps)
+    finally:
+        os.environ.pop("BIOTRACK_THREADS", None)
+
+
+# ---- filterpy, one robot at a time in Python -----------------------------------------------------
+
+
+def bench_filterpy(runs, repeats):
+    from filterpy.kalman import JulierSigmaPoints, UnscentedKalmanFilter
+
+    s = _setup()
+    dt, steps, ref = s["dt"], s["steps"], s["ref"]
+
+    def mean(sigmas, W):
+        m = W @ sigmas
+        m[2] = _wrap(sigmas[0, 2] + W @ _wrap(sigmas[:, 2] - sigmas[0, 2]))
+        return m
+
+    def residual(a, b):
+        d = a - b
+        d[2] = _wrap(d[2])
+        return d
+
+    def fx(x, dt, u):
+        return np.array([x[0] + u[0] * dt * math.cos(x[2]), x[1] + u[0] * dt * math.sin(x[2]), _wrap(x[2] + u[1] * dt)])
+
+    def one_run(run):
+        draws = run_generator(s["sc"].seed, run).standard_normal((steps + 1, 6))
+        lam, mu = draws[:, :3] @ s["L_Q"].T, draws[:, 3:] @ s["L_R"].T
+        ukf = UnscentedKalmanFilter(3, 3, dt, hx=lambda x: x.copy(), fx=fx, points=JulierSigmaPoints(3, 1.0),
+                                    x_mean_fn=mean, z_mean_fn=mean, residual_x=residual, residual_z=residual)
+        ukf.Q, ukf.R = s["Q"], s["R"]
+        p = s["start"].copy()
+        ukf.x, ukf.P = residual(p + mu[0], np.zeros(3)), s["R"].copy()
+        v_s, sq = 0.0, 0.0
+        for k in range(steps):
+            x = ukf.x
+            dx, dy = ref[k, 0] - x[0], ref[k, 1] - x[1]
+            c, si = math.cos(x[2]), math.sin(x[2])
+            v, w, v_s = _control(c * dx + si * dy, -si * dx + c * dy, _wrap(ref[k, 2] - x[2]), s["v_ff"][k], s["w_ff"][k], v_s, s["gains"], dt)
+            p = residual(fx(p, dt, (v, w)) + lam[k], np.zeros(3))
+            ukf.predict(u=(v, w))
+            ukf.update(residual(p + mu[k + 1], np.zeros(3)))
+            sq += (p[0] - ref[k + 1, 0]) ** 2 + (p[1] - ref[k + 1, 1]) ** 2
+        return math.sqrt(sq / steps)
+
+    return _median_time(lambda: [one_run(r) for r in range(runs)], repeats) / (runs * steps)
+
+
+def filterpy_cycle_us(repeats=2000):
+    """One control cycle with filterpy: UKF predict + update and the bioinspired controller."""
+    from filterpy.kalman import JulierSigmaPoints, UnscentedKalmanFilter
+
+    s = _setup()
+
+    def fx(x, dt, u):
+        return np.array([x[0] + u[0] * dt * math.cos(x[2]), x[1] + u[0] * dt * math.sin(x[2]), _wrap(x[2] + u[1] * dt)])
+
+    ukf = UnscentedKalmanFilter(3, 3, s["dt"], hx=lambda x: x.copy(), fx=fx, points=JulierSigmaPoints(3, 1.0))
+    ukf.Q, ukf.R, ukf.x, ukf.P = s["Q"], s["R"], s["ref"][0].copy(), s["R"].copy()
+    v_s, u, times = 0.0, (1.0, 1.0), []
+    for k in range(repeats):
+        z = s["ref"][k % s["steps"]]
+        t0 = time.perf_counter()
+        ukf.predict(u=u)
+        ukf.update(z)
+        x, r = ukf.x, s["ref"][k % s["steps"]]
+        dx, dy = r[0] - x[0], r[1] - x[1]
+        c, si = math.cos(x[2]), math.sin(x[2])
+        v, w, v_s = _control(c * dx + si * dy, -si * dx + c * dy, _wrap(r[2] - x[2]), 1.0, 1.0, v_s, s["gains"], s["dt"])
+        u = (v, w)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e6
+
+
+def tracker_cycle_us(repeats=2000):
+    """One ``Tracker.step(t, z)`` of biotrack's online API (input checks, UKF, reference, controller)."""
+    sc = biotrack.load_scenario(SCENARIO)
+    r = biotrack.simulate(sc)
+    tracker = biotrack.Tracker.from_scenario(sc)
+    times = []
+    for k in range(repeats):
+        i = k % sc.steps
+        if i == 0:
+            tracker.reset()
+        t0 = time.perf_counter()
+        tracker.step(r.time[i], r.measurement[0, i])
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times[50:]) * 1e6
+
+
+# ---- plain numpy, vectorised over runs -------------------------------------------------------------
+
+
+def bench_numpy(runs, repeats):
+    s = _setup()
+    dt, steps, ref, Wm, Wc, scale = s["dt"], s["steps"], s["ref"], s["Wm"], s["Wc"], s["scale"]
+    C2, C3, A, B, D = s["gains"]
+
+    def mean(Y, W):  # Y (runs, 7, 3)
+        m = np.einsum("i,nij->nj", W, Y)
+        m[:, 2] = _wrap(Y[:, 0, 2] + np.einsum("i,ni->n", W, _wrap(Y[:, :, 2] - Y[:, :1, 2])))
+        return m
+
+    def transform(Y, W_m, W_c, noise):
+        m = mean(Y, W_m)
+        d = Y - m[:, None]
+        d[..., 2] = _wrap(d[..., 2])
+        return m, noise + np.einsum("i,nij,nik->njk", W_c, d, d)
+
+    def sigma(x, P):
+        L = np.linalg.cholesky(scale * P)
+        Lt = np.swapaxes(L, 1, 2)
+        return np.concatenate([x[:, None], x[:, None] + Lt, x[:, None] - Lt], axis=1)
+
+    def loop():
+        g = [run_generator(s["sc"].seed, r) for r in range(runs)]
+        p = np.tile(s["start"], (runs, 1))
+        z = p + np.stack([gi.standard_normal(6) for gi in g])[:, 3:] @ s["L_R"].T
+        x, P, v_s, sq = z.copy(), np.tile(s["R"], (runs, 1, 1)), np.zeros(runs), np.zeros(runs)
+        for k in range(steps):
+            dx, dy = ref[k, 0] - x[:, 0], ref[k, 1] - x[:, 1]
+            c, si = np.cos(x[:, 2]), np.sin(x[:, 2])
+            e_x, e_y, e_th = c * dx + si * dy, -si * dx + c * dy, _wrap(ref[k, 2] - x[:, 2])
+            f, gg = np.maximum(e_x, 0), np.maximum(-e_x, 0)
+            v_s = np.clip(v_s + dt * (-A * v_s + (B - v_s) * f - (D + v_s) * gg), -D, B)
+            v = v_s + s["v_ff"][k] * np.cos(e_th)
+            w = s["w_ff"][k] + C2 * s["v_ff"][k] * e_y + C3 * s["v_ff"][k] * np.sin(e_th)
+            draws = np.stack([gi.standard_normal(6) for gi in g])
+            p = p + np.stack([v * dt * np.cos(p[:, 2]), v * dt * np.sin(p[:, 2]), w * dt], axis=1) + draws[:, :3] @ s["L_Q"].T
+            p[:, 2] = _wrap(p[:, 2])
+            z = p + draws[:, 3:] @ s["L_R"].T
+            X = sigma(x, P)
+            Y = X + np.stack([v[:, None] * dt * np.cos(X[..., 2]), v[:, None] * dt * np.sin(X[..., 2]), np.broadcast_to(w[:, None] * dt, X.shape[:2])], axis=-1)
+            x, P = transform(Y, Wm, Wc, s["Q"])
+            X = sigma(x, P)
+            z_hat, S = transform(X, Wm, Wc, s["R"])
+            dX, dZ = X - x[:, None], X - z_hat[:, None]
+            dX[..., 2], dZ[..., 2] = _wrap(dX[..., 2]), _wrap(dZ[..., 2])
+            K = np.linalg.solve(S, np.einsum("i,nij,nik->nkj", Wc, dX, dZ)).transpose(0, 2, 1)
+            y = z - z_hat
+            y[:, 2] = _wrap(y[:, 2])
+            x = x + np.einsum("nij,nj->ni", K, y)
+            x[:, 2] = _wrap(x[:, 2])
+            P = P - K @ S @ K.transpose(0, 2, 1)
+            sq += (p[:, 0] - ref[k + 1, 0]) ** 2 + (p[:, 1] - ref[k + 1, 1]) ** 2
+        return np.sqrt(sq / steps)
+
+    return _median_time(loop, repeats) / (runs * steps)
+
+
+# ---- JAX: lax.scan over steps, vmap over runs, float64, jit -------------------------------------
+
+
+def bench_jax(runs, repeats):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    s = _setup()
+    dt, Wm, Wc, scale = s["dt"], jnp.asarray(s["Wm"]), jnp.asarray(s["Wc"]), s["scale"]
+    C2, C3, A, B, D = s["gains"]
+    Q, R, L_Q, L_R = (jnp.asarray(s[k]) for k in ("Q", "R", "L_Q", "L_R"))
+    xs = (jnp.asarray(s["ref"][:-1]), jnp.asarray(s["ref"][1:]), jnp.asarray(s["v_ff"][:-1]), jnp.asarray(s["w_ff"][:-1]))
+
+    def wrap(a):
+        return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+    def f(p, v, w):
+        return jnp.array([p[0] + v * dt * jnp.cos(p[2]), p[1] + v * dt * jnp.sin(p[2]), wrap(p[2] + w * dt)])
+
+    def transform(Y, noise):
+        m = Wm @ Y
+        m = m.at[2].set(wrap(Y[0, 2] + Wm @ wrap(Y[:, 2] - Y[0, 2])))
+        d = (Y - m).at[:, 2].set(wrap(Y[:, 2] - m[2]))
+        return m, noise + (Wc[:, None] * d).T @ d
+
+    def sigma(x, P):
+        L = jnp.linalg.cholesky(scale * P).T
+        return jnp.concatenate([x[None], x + L, x - L])
+
+    def step(carry, inputs):
+        p, x, P, v_s, key, sq = carry
+        r, r_next, v_ff, w_ff = inputs
+        dx, dy = r[0] - x[0], r[1] - x[1]
+        c, si = jnp.cos(x[2]), jnp.sin(x[2])
+        e_x, e_y, e_th = c * dx + si * dy, -si * dx + c * dy, wrap(r[2] - x[2])
+        v_s = jnp.clip(v_s + dt * (-A * v_s + (B - v_s) * jnp.maximum(e_x, 0) - (D + v_s) * jnp.maximum(-e_x, 0)), -D, B)
+        v = v_s + v_ff * jnp.cos(e_th)
+        w = w_ff + C2 * v_ff * e_y + C3 * v_ff * jnp.sin(e_th)
+        key, k1 = jax.random.split(key)
+        d = jax.random.normal(k1, (6,))
+        p = f(p, v, w) + L_Q @ d[:3]
+        p = p.at[2].set(wrap(p[2]))
+        z = (p + L_R @ d[3:]).at[2].set(wrap(p[2] + (L_R @ d[3:])[2]))
+        x, P = transform(jax.vmap(lambda q: f(q, v, w))(sigma(x, P)), Q)
+        X = sigma(x, P)
+        z_hat, S = transform(X, R)
+        dX = (X - x).at[:, 2].set(wrap(X[:, 2] - x[2]))
+        dZ = (X - z_hat).at[:, 2].set(wrap(X[:, 2] - z_hat[2]))
+        K = jnp.linalg.solve(S, ((Wc[:, None] * dX).T @ dZ).T).T
+        y = (z - z_hat).at[2].set(wrap(z[2] - z_hat[2]))
+        x = x + K @ y
+        x = x.at[2].set(wrap(x[2]))
+        P = P - K @ S @ K.T
+        sq = sq + (p[0] - r_next[0]) ** 2 + (p[1] - r_next[1]) ** 2
+        return (p, x, P, v_s, key, sq), None
+
+    def one_run(key):
+        key, k0 = jax.random.split(key)
+        start = jnp.asarray(s["start"])
+        z0 = start + L_R @ jax.random.normal(k0, (3,))
+        carry, _ = jax.lax.scan(step, (start, z0, R, 0.0, key, 0.0), xs)
+        return jnp.sqrt(carry[5] / s["steps"])
+
+    batch = jax.jit(jax.vmap(one_run))
+    keys = jax.random.split(jax.random.PRNGKey(0), runs)
+    return _median_time(lambda: batch(keys).block_until_ready(), repeats) / (runs * s["steps"])
+
+
+# ---- the table ------------------------------------------------------------------------------------
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=10_000, help="runs for biotrack and JAX (default 10000)")
+    ap.add_argument("--numpy-runs", type=int, default=1000)
+    ap.add_argument("--filterpy-runs", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"{cpus}-core {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
+          f"{SCENARIO}: 1000 steps a run; median of {args.repeats} repeats")
+    rows = [
+        ("biotrack (compiled loop, all cores)", args.runs, bench_biotrack(args.runs, args.repeats)),
+        ("biotrack, one thread", args.runs // 4, bench_biotrack(args.runs // 4, args.repeats, threads=1)),
+        ("JAX (lax.scan + vmap, float64, jit)", args.runs, bench_jax(args.runs, args.repeats)),
+        ("plain numpy (vectorised over runs)", args.numpy_runs, bench_numpy(args.numpy_runs, max(1, args.repeats // 2))),
+        ("filterpy UKF, one robot at a time", args.filterpy_runs, bench_filterpy(args.filterpy_runs, max(1, args.repeats // 2))),
+    ]
+    best = rows[0][2]
+    print(f"\n{'closed loop':40s} {'runs':>6s} {'robot-steps/s':>14s} {'µs/robot-step':>14s} {'biotrack is':>12s}")
+    for name, runs, per_step in rows:
+        print(f"{name:40s} {runs:6d} {1 / per_step:14.3g} {per_step * 1e6:14.3g} {per_step / best:11.3g}x")
+    print(f"second thread: {rows[1][2] / best:.2f}x one thread's throughput")
+    tracker, filterpy = tracker_cycle_us(), filterpy_cycle_us()
+    print(f"\n{'control cycle (predict + update + control)':44s} {'median µs':>10s}")
+    print(f"{'biotrack Tracker.step(t, z)':44s} {tracker:10.3g}")
+    print(f"{'filterpy UKF + the law in Python':44s} {filterpy:10.3g}   (Tracker is {filterpy / tracker:.3g}x faster)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
