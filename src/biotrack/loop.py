@@ -210,7 +210,7 @@ def _histories(n, steps, record, shunting):
 
 
 def run_batch(sc, controller, filt, run_ids, seed, ref, record):
-    """Run the compiled loop; returns (histories or None, per-run metrics (runs, len(streaming.NAMES))).
+    """Run the compiled loop; returns (histories or None, per-run metrics (len(streaming.NAMES), runs)).
 
     The histories are (pose, measurement, estimate, covariance, v, w, v_s, status) as ``SimResult``
     holds them.

@@ -163,6 +163,6 @@ def simulate_metrics(scenario, runs=1, seed=None, chunk=1000) -> Metrics:
     if loop.supports(sc, controller, filt):
         time = np.arange(sc.steps + 1) * sc.dt
         table = loop.run_batch(sc, controller, filt, ids, int(seed), sc.reference.sample(time), record=False)[1]
-        return Metrics({name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(streaming.NAMES)})
+        return Metrics(dict(zip(streaming.NAMES, table)))
     parts = [simulate(sc, ids[i : i + chunk], seed).metrics().per_run for i in range(0, ids.size, chunk)]
     return Metrics({name: np.concatenate([p[name] for p in parts]) for name in parts[0]})

@@ -114,24 +114,24 @@ def _rms(acc, slot):
 
 @jit
 def end(acc, final_pose, final_ref, dt, table, i):
-    """Row i of ``table``: the metrics (in ``NAMES`` order) from a run's accumulator and its final poses."""
-    out = table[i]
-    out[0] = acc[_PEAK_V]
-    out[1] = acc[_V0]
-    out[2] = acc[_PEAK_A]
-    out[3] = acc[_PEAK_ALPHA]
-    out[4] = _rms(acc, _TRACK)
-    out[5] = _rms(acc, _STEADY)
-    out[6] = math.hypot(final_pose[0] - final_ref[0], final_pose[1] - final_ref[1])
-    out[7] = _rms(acc, _EST)
-    out[8] = _rms(acc, _EST_H)
-    out[9] = _rms(acc, _MEAS)
-    out[10] = _rms(acc, _MEAS_H)
-    out[11] = math.sqrt(acc[_M2_DV] / acc[_N_DV]) if acc[_N_DV] > 0 else math.nan
+    """Column i of ``table`` (len(NAMES), runs): the metrics (in ``NAMES`` order) of run i."""
+    table[0, i] = acc[_PEAK_V]
+    table[1, i] = acc[_V0]
+    table[2, i] = acc[_PEAK_A]
+    table[3, i] = acc[_PEAK_ALPHA]
+    table[4, i] = _rms(acc, _TRACK)
+    table[5, i] = _rms(acc, _STEADY)
+    table[6, i] = math.hypot(final_pose[0] - final_ref[0], final_pose[1] - final_ref[1])
+    table[7, i] = _rms(acc, _EST)
+    table[8, i] = _rms(acc, _EST_H)
+    table[9, i] = _rms(acc, _MEAS)
+    table[10, i] = _rms(acc, _MEAS_H)
+    table[11, i] = math.sqrt(acc[_M2_DV] / acc[_N_DV]) if acc[_N_DV] > 0 else math.nan
     for j, slot in enumerate((_USED, _PARTIAL, _MISSING, _REJECTED, _REPAIRED)):
-        out[12 + j] = acc[slot]
-    out[17] = acc[_SIGN_CHANGES] / (acc[_COMMANDS] * dt)
+        table[12 + j, i] = acc[slot]
+    table[17, i] = acc[_SIGN_CHANGES] / (acc[_COMMANDS] * dt)
 
 
 def new_table(runs):
-    return np.empty((runs, len(NAMES)))
+    """The kernels' output: one row per metric, one column per run (each metric's row a contiguous array)."""
+    return np.empty((len(NAMES), runs))
