@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import pose_residual
 from ..metrics import Metrics
 from ..robot import tracking_error
 from ..scenario import load_scenario
@@ -34,6 +33,7 @@ class Simulation:
     overrides: dict = field(default_factory=dict)
     monte_carlo: bool = False
     label: str = ""
+    consistency: bool = False  # also test the filter's NEES/NIS (SimResult.consistency), where it runs
 
     def build(self):
         return load_scenario(self.scenario, self.overrides or None)
@@ -44,10 +44,13 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Outcome:
-    """What running a ``Simulation`` gave: the result, or the error that stopped it; and the time taken (s)."""
+    """What running a ``Simulation`` gave: the result with its metrics (and consistency, when asked), or the
+    error that stopped it; and the time taken (s)."""
 
     simulation: Simulation
     result: object = None
+    metrics: object = None
+    consistency: object = None
     error: str = ""
     seconds: float = 0.0
 
@@ -61,7 +64,9 @@ def run_simulation(simulation, runs, seed):
     start = time.perf_counter()
     try:
         result = simulate(simulation.build(), runs=simulation.runs(runs), seed=seed)
-        return Outcome(simulation, result=result, seconds=time.perf_counter() - start)
+        consistency = result.consistency() if simulation.consistency else None
+        return Outcome(simulation, result=result, metrics=result.metrics(), consistency=consistency,
+                       seconds=time.perf_counter() - start)
     except Exception as exc:  # noqa: BLE001 - one failed experiment must not stop the others
         return Outcome(simulation, error=f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - start)
 
@@ -130,7 +135,7 @@ def sci(x):
     return f"{mantissa}e{int(exponent)}"
 
 
-def noise_pair(scenario, R, Q=None):
+def noise_pair(scenario, R, Q=None, consistency=False):
     """A noise setting run without a filter (the controller sees raw measurements) and with the UKF."""
     overrides = {"noise.R": R} if Q is None else {"noise.R": R, "noise.Q": Q}
     tag = f"R={sci(R)}" if Q is None else f"Q={sci(Q)},R={sci(R)}"
@@ -141,6 +146,7 @@ def noise_pair(scenario, R, Q=None):
             overrides={**overrides, "filter.type": loop},
             monte_carlo=True,
             label="without filter" if loop == "none" else "with UKF",
+            consistency=consistency and loop == "ukf",
         )
         for loop in ("none", "ukf")
     }
@@ -174,12 +180,6 @@ def steady_state(result, values, reduce="rms"):
     if reduce == "max":
         return np.abs(window).max(axis=1)
     return np.sqrt(np.mean(window**2, axis=1))
-
-
-def nees(result):
-    """Normalised estimation error squared e^T P^-1 e per run and time (runs, steps + 1); 3 when consistent."""
-    e = pose_residual(result.estimate, result.true_pose)
-    return np.einsum("...i,...i->...", e, np.linalg.solve(result.covariance, e[..., None])[..., 0])
 
 
 def initial_along_track_error(scenario):

@@ -208,7 +208,7 @@ def metrics_rows(report):
         if not o.ok:
             continue
         overrides = json.dumps(o.simulation.overrides, sort_keys=True)
-        for name, s in o.result.metrics().summary().items():
+        for name, s in o.metrics.summary().items():
             rows.append({"simulation": key, "scenario": o.simulation.scenario, "overrides": overrides,
                          "runs": o.result.runs, "seed": o.result.seed, "metric": name, "unit": UNITS[name],
                          "mean": repr(s["mean"]), "std": repr(s["std"]), "ci95_low": repr(float(s["ci95"][0])),
@@ -249,7 +249,7 @@ def metrics_json(report):
         "sections": {s.key: ({"error": s.error} if s.error else s.data) for s in report.sections},
         "simulations": {
             key: ({"scenario": o.simulation.scenario, "overrides": o.simulation.overrides, "runs": o.result.runs,
-                   "seed": o.result.seed, "metrics": o.result.metrics().summary()} if o.ok else
+                   "seed": o.result.seed, "metrics": o.metrics.summary()} if o.ok else
                   {"scenario": o.simulation.scenario, "overrides": o.simulation.overrides, "error": o.error})
             for key, o in report.outcomes.items()
         },

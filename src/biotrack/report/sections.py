@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy.stats import chi2
-
 from . import figures
 from .document import Figure, Section, Table, Text, Verdict
 from .experiments import (
@@ -24,7 +22,6 @@ from .experiments import (
     initial_along_track_error,
     lateral_sweep,
     linear_fit,
-    nees,
     noise_pair,
     position_error,
     relative_error,
@@ -66,13 +63,24 @@ class Results:
     def __init__(self, outcomes):
         self.outcomes = outcomes
 
-    def __getitem__(self, key):
+    def outcome(self, key):
         outcome = self.outcomes.get(key)
         if outcome is None:
             raise MissingResult(f"simulation {key!r} was not run")
         if not outcome.ok:
             raise MissingResult(f"simulation {key!r} failed: {outcome.error}")
-        return outcome.result
+        return outcome
+
+    def __getitem__(self, key):
+        return self.outcome(key).result
+
+    def metrics(self, key):
+        """The simulation's ``Metrics`` (computed once, where it ran)."""
+        return self.outcome(key).metrics
+
+    def consistency(self, key):
+        """The filter's ``Consistency`` of a simulation made with ``consistency=True``."""
+        return self.outcome(key).consistency
 
 
 @dataclass(frozen=True)
@@ -115,12 +123,12 @@ def _ci(s, digits=3):
     return f"{s['mean']:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
 
 
-def _metric(result, name):
-    return result.metrics().per_run[name]
+def _metric(results, key, name):
+    return results.metrics(key).per_run[name]
 
 
-def _first(result, name):
-    return float(_metric(result, name)[0])
+def _first(results, key, name):
+    return float(_metric(results, key, name)[0])
 
 
 # ---- Table 4.1 (Fig. 4.1-4.3) --------------------------------------------------------------------------
@@ -151,9 +159,9 @@ def _table41(results, config):
     for line in LINES:
         for c in CONTROLLERS:
             thesis = THESIS_TABLE_4_1[line, c]
-            ours = _first(results[f"{line}/{c}"], "peak_speed")
+            ours = _first(results, f"{line}/{c}", "peak_speed")
             # B is the shunting neuron's bound: backstepping has none, so its B = 2 value is its only value.
-            b2 = _first(results[f"{line}/bioinspired-B2"], "peak_speed") if c == "bioinspired" else ours
+            b2 = _first(results, f"{line}/bioinspired-B2", "peak_speed") if c == "bioinspired" else ours
             cells.append({"path": line, "controller": c, "thesis": thesis, "ours": ours,
                           "relative_error": relative_error(ours, thesis), "ours_B2": b2,
                           "relative_error_B2": relative_error(b2, thesis)})
@@ -208,7 +216,7 @@ def _claim1_simulations(config):
 def _claim1(results, config):
     sweep = lateral_sweep(config.lateral_errors)
     errors = np.array(config.lateral_errors)
-    peaks = {c: np.array([_first(results[sweep[c, e].key], "peak_speed") for e in config.lateral_errors]) for c in CONTROLLERS}
+    peaks = {c: np.array([_first(results, sweep[c, e].key, "peak_speed") for e in config.lateral_errors]) for c in CONTROLLERS}
     fits, rows = {}, []
     for c in CONTROLLERS:
         fit = linear_fit(errors, peaks[c])
@@ -281,8 +289,8 @@ def _claim2(results, config):
         r = {c: results[sims[c].key] for c in CONTROLLERS}
         row = {"experiment": name, "e_X0": e_x0, "C1_e_X0": jump, "shunting_first_step": first_step}
         for c in CONTROLLERS:
-            row[f"{c}_first_speed"] = _first(r[c], "initial_speed_jump")
-            row[f"{c}_peak_accel"] = _first(r[c], "peak_accel")
+            row[f"{c}_first_speed"] = _first(results, sims[c].key, "initial_speed_jump")
+            row[f"{c}_peak_accel"] = _first(results, sims[c].key, "peak_accel")
         data.append(row)
         rows.append((name, f"{e_x0:.3f}", f"{jump:.3f}", f"{row['backstepping_first_speed']:.4f}",
                      f"{row['bioinspired_first_speed']:.4f}", f"{row['backstepping_peak_accel']:.2f}",
@@ -331,17 +339,25 @@ ZOOMS = {
 }
 
 
+LOW_NOISE = ("line-noise", 1e-4)
+"""Claim 4's low-noise reference (a claim 3 setting): the one whose UKF consistency is also tested."""
+
+
+def _noise_sims(scenario, R):
+    return noise_pair(scenario, R, consistency=(scenario, R) == LOW_NOISE)
+
+
 def command_roughness(result):
     """Steady-state RMS of dv/dt and dω/dt over t >= STEADY_FROM, per run: the ripple noise puts on the commands."""
     return (steady_state(result, np.diff(result.v, axis=1) / result.dt),
             steady_state(result, np.diff(result.w, axis=1) / result.dt))
 
 
-def _noise_numbers(pair):
-    """Per-run numbers of one noise setting: estimate vs raw measurement (the UKF loop), commands and tracking
-    (both loops, paired run by run through the shared noise draws)."""
-    raw, ukf = pair["none"], pair["ukf"]
-    m = ukf.metrics().per_run
+def _noise_numbers(results, sims):
+    """Per-run numbers of one noise setting (``sims``: its "none" and "ukf" simulations): estimate vs raw
+    measurement (the UKF loop), commands and tracking (both loops, paired run by run by the shared noise draws)."""
+    raw, ukf = results[sims["none"].key], results[sims["ukf"].key]
+    m = results.metrics(sims["ukf"].key).per_run
     (dv_raw, dw_raw), (dv_ukf, dw_ukf) = command_roughness(raw), command_roughness(ukf)
     per_run = {
         "measurement_rmse": m["measurement_rmse"],
@@ -364,14 +380,15 @@ def _noise_figure(title, pair, scenario):
 
 
 def _claim3_simulations(config):
-    return [s for scenario, R, *_ in NOISE_SETTINGS for s in noise_pair(scenario, R).values()]
+    return [s for scenario, R, *_ in NOISE_SETTINGS for s in _noise_sims(scenario, R).values()]
 
 
 def _claim3(results, config):
     settings, est_rows, loop_rows, figs = [], [], [], []
     for scenario, R, fig, path in NOISE_SETTINGS:
-        pair = {loop: results[s.key] for loop, s in noise_pair(scenario, R).items()}
-        n = _noise_numbers(pair)
+        sims = _noise_sims(scenario, R)
+        pair = {loop: results[s.key] for loop, s in sims.items()}
+        n = _noise_numbers(results, sims)
         settings.append({"scenario": scenario, "R": R, "Q": 1e-6, "figure": fig, "runs": pair["ukf"].runs, **n})
         label = f"{path}, R = {sci(R)}"
         est_rows.append((label, _ci(n["measurement_rmse"]), _ci(n["estimation_rmse"]), _ci(n["position_ratio"]),
@@ -433,44 +450,46 @@ DEGRADED = 3.0
 def _high_noise_pair():
     return {
         "none": Simulation("high-noise/none", "high-noise", {"filter.type": "none"}, monte_carlo=True, label="without filter"),
-        "ukf": Simulation("high-noise/ukf", "high-noise", {}, monte_carlo=True, label="with UKF"),
+        "ukf": Simulation("high-noise/ukf", "high-noise", {}, monte_carlo=True, label="with UKF", consistency=True),
     }
 
 
 def _claim4_simulations(config):
-    return [*noise_pair("line-noise", 1e-4).values(), *_high_noise_pair().values()]
+    return [*_noise_sims(*LOW_NOISE).values(), *_high_noise_pair().values()]
 
 
-def _filter_numbers(pair):
-    ukf = pair["ukf"]
-    n = _noise_numbers(pair)
-    e = nees(ukf)[:, 1:]
-    runs = ukf.runs
-    lo, hi = chi2.ppf([0.025, 0.975], 3 * runs) / runs  # the run-averaged NEES at one step, for a consistent filter
-    averaged = e.mean(axis=0)
+def _filter_numbers(results, sims):
+    """The noise setting's numbers plus the UKF's consistency (NEES and NIS against chi-square, ``SimResult.consistency``)."""
+    n = _noise_numbers(results, sims)
+    c = results.consistency(sims["ukf"].key)
     n.update(
-        nees=summarise(e.mean(axis=1)),
-        nees_in_band=float(np.mean((averaged >= lo) & (averaged <= hi))),
-        nees_band=[float(lo), float(hi)],
-        final_error_raw=summarise(_metric(pair["none"], "final_error")),
-        final_error_ukf=summarise(_metric(ukf, "final_error")),
+        nees=summarise(c.nees.per_run),
+        nees_in_band=c.nees.fraction_inside,
+        nees_band=[float(np.nanmin(c.nees.lower)), float(np.nanmax(c.nees.upper))],
+        nis=summarise(c.nis.per_run),
+        nis_in_band=c.nis.fraction_inside,
+        final_error_raw=summarise(_metric(results, sims["none"].key, "final_error")),
+        final_error_ukf=summarise(_metric(results, sims["ukf"].key, "final_error")),
     )
     return n
 
 
 def _claim4(results, config):
-    low = _filter_numbers({loop: results[s.key] for loop, s in noise_pair("line-noise", 1e-4).items()})
-    pair = {loop: results[s.key] for loop, s in _high_noise_pair().items()}
-    high = _filter_numbers(pair)
+    low = _filter_numbers(results, _noise_sims(*LOW_NOISE))
+    high_sims = _high_noise_pair()
+    pair = {loop: results[s.key] for loop, s in high_sims.items()}
+    high = _filter_numbers(results, high_sims)
     rows = []
     for label, n in (("Q = 1e-6, R = 1e-4", low), ("Q = R = 1e-4", high)):
         rows.append((label, _ci(n["measurement_rmse"]), _ci(n["estimation_rmse"]), _ci(n["position_ratio"]), _ci(n["nees"]),
-                     f"{100 * n['nees_in_band']:.0f}%", _ci(n["tracking_raw"]), _ci(n["tracking_ukf"]), _ci(n["final_error_ukf"])))
-    fails = high["position_ratio"]["ci95"][1] >= 1 or high["nees"]["mean"] > NEES_LIMIT * 3
+                     f"{100 * n['nees_in_band']:.0f}%", _ci(n["nis"]), f"{100 * n['nis_in_band']:.0f}%",
+                     _ci(n["tracking_raw"]), _ci(n["tracking_ukf"]), _ci(n["final_error_ukf"])))
+    fails = (high["position_ratio"]["ci95"][1] >= 1 or high["nees"]["mean"] > NEES_LIMIT * 3
+             or high["nis"]["mean"] > NEES_LIMIT * 3)
     degradation = high["tracking_ukf"]["mean"] / low["tracking_ukf"]["mean"]
     filter_effect = high["tracking_ukf"]["mean"] / high["tracking_raw"]["mean"]
     rule = (f"the UKF fails when its position estimate is no better than the raw measurement (95% upper bound of the "
-            f"ratio ≥ 1) or it is inconsistent (mean NEES > {NEES_LIMIT:g} × 3, the state dimension); confirmed when it "
+            f"ratio ≥ 1) or it is inconsistent (mean NEES or NIS > {NEES_LIMIT:g} × 3, their degrees of freedom); confirmed when it "
             f"fails; confirmed with a correction when it does not fail but the steady-state tracking error grows at least "
             f"{DEGRADED:g}× against Q = 1e-6; not confirmed otherwise")
     if fails:
@@ -486,17 +505,19 @@ def _claim4(results, config):
         without = f"the loop without a filter tracks to {high['tracking_raw']['mean'] * 1000:.1f} mm"
     because = (f"tracking error {low['tracking_ukf']['mean'] * 1000:.1f} → {high['tracking_ukf']['mean'] * 1000:.1f} mm "
                f"({degradation:.1f}×), but the UKF {'fails' if fails else 'does not fail'}: estimate/measurement RMSE ratio "
-               f"{high['position_ratio']['mean']:.2f}, mean NEES {high['nees']['mean']:.2f} (ideal 3); {without}")
+               f"{high['position_ratio']['mean']:.2f}, mean NEES {high['nees']['mean']:.2f} and NIS {high['nis']['mean']:.2f} "
+               f"(ideal 3); {without}")
     blocks = (
         Text("Fig. 5.1: the line y = 4 with process and measurement noise of variance 1e-4 each (Q = R = 1e-4), bioinspired "
              f"controller, {config.runs} Monte Carlo runs with the UKF and without a filter, against the lower process noise of "
              "claim 3 (Q = 1e-6, R = 1e-4). The thesis says the path \"tends to become unstable\" and the UKF \"is eventually "
              "going to fail\". Measured, \"fails\" would show as an estimate no better than the raw measurement, or as an "
-             "inconsistent filter: its normalised estimation error squared (NEES, e^T P^-1 e over x, y, θ) far above 3, the "
-             f"value of a filter whose errors match its covariance. 'NEES in band' is the share of steps at which the NEES "
-             f"averaged over the runs lies in its 95% χ² interval ({high['nees_band'][0]:.2f} to {high['nees_band'][1]:.2f}); "
-             "about 95% for a consistent filter."),
-        Table(("setting", "raw position RMSE (m)", "UKF position RMSE (m)", "ratio", "mean NEES", "NEES in band",
+             "inconsistent filter: its normalised estimation error squared (NEES, e^T P^-1 e over x, y, θ) or normalised "
+             "innovation squared (NIS, y^T S^-1 y of the measurement's innovation) far above 3, the value of a filter whose "
+             "errors match its covariance. 'In band' is the share of steps at which the statistic averaged over the runs lies "
+             f"in its 95% χ² interval ({high['nees_band'][0]:.2f} to {high['nees_band'][1]:.2f}); about 95% for a consistent "
+             "filter. The NIS needs no knowledge of the truth: it is what a filter on a real robot can check."),
+        Table(("setting", "raw position RMSE (m)", "UKF position RMSE (m)", "ratio", "mean NEES", "NEES in band", "mean NIS", "NIS in band",
                f"tracking error t ≥ {STEADY_FROM:g} s, raw loop (m)", "tracking error, UKF loop (m)", "final error, UKF loop (m)"),
               tuple(rows), "Claim 4: the UKF at low and at high process noise"),
         Figure("fig-5.1", "Fig. 5.1: line y = 4 with Q = R = 1e-4, bioinspired controller, run 0: without a filter and with "
