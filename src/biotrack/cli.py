@@ -139,16 +139,14 @@ def _ranks_table(result):
               help="Folder for the report, figures and metrics.")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per noise setting.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
-@click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes to spread the simulations over "
-              "(default: one per CPU). The numbers do not depend on it.")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Processes to spread the simulations over (worth it for large --runs). The numbers do not depend on it.")
 @_clean_errors
 def reproduce(out, runs, seed, jobs):
     """Rerun every experiment of the thesis and write the report (Markdown, HTML, figures, metrics)."""
     from .report.console import run as run_report
 
-    import os
-
-    report = run_report(out, runs, seed, workers=jobs or os.cpu_count() or 1)
+    report = run_report(out, runs, seed, workers=jobs)
     sys.exit(0 if report.ok else 1)
 
 
