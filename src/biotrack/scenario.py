@@ -30,6 +30,7 @@ from .estimation import (
     ParticleFilter,
     SigmaPoints,
     SmoothVariableStructureFilter,
+    SquareRootUKF,
     UnscentedKalmanFilter,
     check_covariance,
     unicycle_pose_model,
@@ -244,7 +245,7 @@ class FilterConfig:
     resample_threshold: float = 0.5
     likelihood: str = "gaussian"
     dof: float = 4.0
-    TYPES: ClassVar[tuple] = ("none", "ekf", "ukf", "svsf", "adaptive_ukf", "particle")
+    TYPES: ClassVar[tuple] = ("none", "ekf", "ukf", "svsf", "adaptive_ukf", "particle", "srukf")
 
     def __post_init__(self):
         if self.type not in self.TYPES:
@@ -284,7 +285,8 @@ class FilterConfig:
         points = SigmaPoints(self.points, self.kappa, self.alpha, self.beta)
         if self.type == "adaptive_ukf":
             return AdaptiveUKF(model=model, Q=Q, R=R, points=points, adapt=self.adapt, forgetting=self.forgetting, **health)
-        return UnscentedKalmanFilter(model=model, Q=Q, R=R, points=points, **health)
+        kind = SquareRootUKF if self.type == "srukf" else UnscentedKalmanFilter
+        return kind(model=model, Q=Q, R=R, points=points, **health)
 
     def initial_covariance(self, noise: NoiseConfig):
         """P0: given, or the measurement covariance (the filter starts from the first measurement)."""

@@ -22,6 +22,7 @@ from .health import BadCovarianceError, CovarianceRepairWarning, StepStatus
 from .kalman import kalman_correct
 from .models import StateSpaceModel, linear_model, unicycle_pose_model
 from .particle import ParticleFilter, particle_predict, particle_update, systematic_resample
+from .srukf import SquareRootUKF, srukf_predict, srukf_update
 from .sigma_points import SigmaPoints, sigma_points
 from .state import FilterState, Stepwise
 from .svsf import SmoothVariableStructureFilter, svsf_update
@@ -30,8 +31,11 @@ __all__ = [
     "ON_BAD_COVARIANCE",
     "BadCovarianceError",
     "CovarianceRepairWarning",
+    "SquareRootUKF",
     "StepStatus",
     "AdaptiveUKF",
+    "srukf_predict",
+    "srukf_update",
     "ExtendedKalmanFilter",
     "Filter",
     "FilterState",

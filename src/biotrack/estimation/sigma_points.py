@@ -58,8 +58,13 @@ def _partition_weight(w, count):
 @jit
 def sigma_points(x, P, scale):
     """Rows x, x + L_k, x - L_k, where L_k are the columns of chol(scale P) (2.33, 2.35, 2.37)."""
+    return sigma_points_from_factor(x, np.linalg.cholesky(scale * P))
+
+
+@jit
+def sigma_points_from_factor(x, L):
+    """Rows x, x + L_k, x - L_k for the columns L_k of a square root L of scale P (the square-root UKF's)."""
     n = x.size
-    L = np.linalg.cholesky(scale * P)
     X = np.empty((2 * n + 1, n))
     X[0] = x
     for k in range(n):
