@@ -186,5 +186,5 @@ def test_factor_and_covariance_of_are_inverse_and_handle_a_singular_p():
 def test_srukf_is_a_scenario_filter_type():
     sc = biotrack.load_scenario("line-noise", {"filter.type": "srukf"})
     assert isinstance(sc.filter.build(sc.noise), SquareRootUKF)
-    with pytest.raises(ValueError, match="filter.type must be one of none, ekf, ukf, srukf"):
+    with pytest.raises(ValueError, match=r"filter\.type must be one of .*srukf"):
         biotrack.load_scenario("line-noise", {"filter.type": "sr"})
