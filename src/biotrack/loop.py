@@ -82,21 +82,53 @@ def _add_noise(pose, noise):
 
 
 @jit
+def _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale):
+    """The estimator's prediction with the command (v, w) over dt; returns (x, P, status)."""
+    if kind == UKF:
+        return pose.ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale)
+    if kind == EKF:
+        return pose.ekf_predict(x, P, v, w, dt, Q)
+    return x, P, 0
+
+
+@jit
+def _correct(kind, x, P, z, R, Wm, Wc, scale, gate):
+    """The estimator's correction with a whole measured pose z (none: the controller sees z itself)."""
+    if kind == UKF:
+        return pose.ukf_update(x, P, z, R, Wm, Wc, scale, gate)
+    if kind == EKF:
+        return pose.correct(x, P, z, R, gate)
+    return z, P, USED
+
+
+@jit
 def _filter_step(kind, x, P, v, w, dt, z, Q, R, Wm, Wc, scale, gate):
     """The estimator's step after the plant moved with (v, w) and the sensor read z (3.14).
 
-    This is the one place a run's per-step estimation happens: predict with the command, correct
-    with the measurement (none: the controller sees z itself). Returns the new (x, P, status).
+    This is the one place a run's per-step estimation happens (the online ``Tracker`` runs its two
+    halves too): predict with the command, correct with the measurement. Returns the new (x, P, status).
     """
-    if kind == UKF:
-        x, P, predicted = pose.ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale)
-        x, P, updated = pose.ukf_update(x, P, z, R, Wm, Wc, scale, gate)
-        return x, P, predicted | updated
-    if kind == EKF:
-        x, P, predicted = pose.ekf_predict(x, P, v, w, dt, Q)
-        x, P, updated = pose.correct(x, P, z, R, gate)
-        return x, P, predicted | updated
-    return z, P, USED
+    x, P, predicted = _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale)
+    x, P, updated = _correct(kind, x, P, z, R, Wm, Wc, scale, gate)
+    return x, P, predicted | updated
+
+
+@jit
+def _law(ctrl, gains, ref, x, v_ff, w_ff, v_s, dt):
+    """The command (v, w) and the new v_s from the estimate x against the reference pose ref.
+
+    The body-frame error (2.55), its position part held to +-``MAX_POSITION_ERROR`` (as
+    ``Controller.command``), into the law; ``gains`` = (C1, C2, C3, A, B, D), v_s the shunting
+    neuron's state (kept as it is by backstepping).
+    """
+    C1, C2, C3, A, B, D = gains
+    e_X, e_Y, e_theta = body_error(ref[0], ref[1], ref[2], x[0], x[1], x[2])
+    e_X = min(max(e_X, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
+    e_Y = min(max(e_Y, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
+    if ctrl == BACKSTEPPING:
+        v, w = backstepping_law(e_X, e_Y, e_theta, v_ff, w_ff, C1, C2, C3)
+        return v, w, v_s
+    return bioinspired_law(e_X, e_Y, e_theta, v_ff, w_ff, v_s, C2, C3, A, B, D, dt)
 
 
 @jit
@@ -119,7 +151,6 @@ def _put(h, i, k, a):
 def _run(i, g, loop, gains, bounds, drive, ref, v_ff, w_ff, w_d, start, L_Q, L_R, Q, R, P0, Wm, Wc, hist, acc, out):
     """Run i of the batch from generator g; ``loop`` = (dt, exact_arc, controller, filter, scale, gate, record)."""
     dt, exact_arc, ctrl, kind, scale, gate, record = loop
-    C1, C2, C3, A, B, D = gains
     v_max, w_max, dv_max, dw_max = bounds
     pose_h, meas_h, est_h, cov_h, v_h, w_h, vs_h, status_h = hist
     steps = v_ff.size - 1
@@ -138,13 +169,7 @@ def _run(i, g, loop, gains, bounds, drive, ref, v_ff, w_ff, w_d, start, L_Q, L_R
             status_h[i, k] = status
         if k == steps:
             break
-        e_X, e_Y, e_theta = body_error(ref[k, 0], ref[k, 1], ref[k, 2], x[0], x[1], x[2])
-        e_X = min(max(e_X, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
-        e_Y = min(max(e_Y, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
-        if ctrl == BACKSTEPPING:
-            v_new, w_new = backstepping_law(e_X, e_Y, e_theta, v_ff[k], w_ff[k], C1, C2, C3)
-        else:
-            v_new, w_new, v_s = bioinspired_law(e_X, e_Y, e_theta, v_ff[k], w_ff[k], v_s, C2, C3, A, B, D, dt)
+        v_new, w_new, v_s = _law(ctrl, gains, (ref[k, 0], ref[k, 1], ref[k, 2]), x, v_ff[k], w_ff[k], v_s, dt)
         v = limit_command(v_new, v, v_max, dv_max, dt)  # against the previous command, from rest
         w = limit_command(w_new, w, w_max, dw_max, dt)
         streaming.add_command(acc, v, w, w_d[k], dt)

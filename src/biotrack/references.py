@@ -4,6 +4,10 @@ A reference gives the desired position p_d(t) and its derivatives; from them ``s
 desired pose P_d = (x_d, y_d, theta_d), theta_d = atan2(y_d', x_d'), and the feed-forward speeds
 v_d (2.57) and w_d (2.58). References depend on time only, so the simulator samples them once for
 all runs.
+
+The built-in paths are kernels over one time t (``derivatives_at(kind, params, t)``, with the path's
+``kernel_params``), so that ``sample`` and ``derivatives`` (a loop over the times) and the online
+``Tracker`` (one t per control cycle, inside its compiled step) evaluate the same code.
 """
 
 import math
@@ -11,6 +15,8 @@ from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
 import numpy as np
+
+from ._jit import jit
 
 
 class ReferenceSample(NamedTuple):
@@ -21,14 +27,108 @@ class ReferenceSample(NamedTuple):
     w_d: np.ndarray
 
 
+SPEED_MESSAGE = "reference: the path's speed must be > 0 at every sampled time (theta_d and w_d are undefined at rest)"
+
+
+@jit
+def feed_forward_at(xd, yd, xdd, ydd):
+    """theta_d, v_d (2.57) and w_d (2.58) from the path's velocity (xd, yd) and acceleration (xdd, ydd).
+
+    At rest (v_d == 0) theta_d and w_d are undefined (w_d is NaN); callers refuse such a path.
+    """
+    speed2 = xd * xd + yd * yd
+    return math.atan2(yd, xd), math.sqrt(speed2), (xd * ydd - yd * xdd) / speed2
+
+
+@jit
+def _feed_forward_batch(vel, acc):
+    n = vel.shape[0]
+    theta, v_d, w_d = np.empty(n), np.empty(n), np.empty(n)
+    at_rest = False
+    for i in range(n):
+        theta[i], v_d[i], w_d[i] = feed_forward_at(vel[i, 0], vel[i, 1], acc[i, 0], acc[i, 1])
+        at_rest |= v_d[i] == 0.0
+    return theta, v_d, w_d, at_rest
+
+
 def feed_forward(vel, acc):
     """theta_d, v_d (2.57) and w_d (2.58) from the path's velocity and acceleration, shape (..., 2)."""
-    xd, yd = vel[..., 0], vel[..., 1]
-    xdd, ydd = acc[..., 0], acc[..., 1]
-    speed2 = xd * xd + yd * yd
-    if np.any(speed2 <= 0.0):
-        raise ValueError("reference: the path's speed must be > 0 at every sampled time (theta_d and w_d are undefined at rest)")
-    return np.arctan2(yd, xd), np.sqrt(speed2), (xd * ydd - yd * xdd) / speed2
+    vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
+    shape = vel.shape[:-1]
+    theta, v_d, w_d, at_rest = _feed_forward_batch(np.ascontiguousarray(vel.reshape(-1, 2)), np.ascontiguousarray(acc.reshape(-1, 2)))
+    if at_rest:
+        raise ValueError(SPEED_MESSAGE)
+    return theta.reshape(shape), v_d.reshape(shape), w_d.reshape(shape)
+
+
+# ---- the built-in paths, one time t at a time ------------------------------------------------------
+# Each kernel takes the path's 6 parameters and t and returns (x, y, x', y', x'', y'').
+
+LINE, ON_ELLIPSE, FIGURE_EIGHT = 0, 1, 2
+
+
+@jit
+def _line_at(params, t):
+    """p = start + speed t (cos heading, sin heading); params (x0, y0, heading, speed, -, -)."""
+    x0, y0, heading, speed = params[0], params[1], params[2], params[3]
+    dx, dy = math.cos(heading), math.sin(heading)
+    st = speed * t
+    return x0 + st * dx, y0 + st * dy, speed * dx, speed * dy, 0.0, 0.0
+
+
+@jit
+def _ellipse_at(params, t):
+    """An ellipse (a circle when the radii are equal) traversed at phase + rate t; params (cx, cy, rx, ry, rate, phase)."""
+    cx, cy, rx, ry, rate, phase = params
+    a = phase + rate * t
+    c, s = math.cos(a), math.sin(a)
+    rate2 = rate * rate
+    return cx + rx * c, cy + ry * s, -rx * rate * s, ry * rate * c, -rx * rate2 * c, -ry * rate2 * s
+
+
+@jit
+def _figure_eight_at(params, t):
+    """Lemniscate of Gerono x = cx + a sin(r t), y = cy + (a / 2) sin(2 r t); params (a, cx, cy, r, -, -)."""
+    a, cx, cy, r = params[0], params[1], params[2], params[3]
+    s, c = math.sin(r * t), math.cos(r * t)
+    s2, c2 = math.sin(2 * r * t), math.cos(2 * r * t)
+    return cx + a * s, cy + 0.5 * a * s2, a * r * c, a * r * c2, -a * r * r * s, -2 * a * r * r * s2
+
+
+@jit
+def derivatives_at(kind, params, t):
+    """(x, y, x', y', x'', y'') at time t of the built-in path ``kind`` with its parameters (a 6-tuple)."""
+    if kind == LINE:
+        return _line_at(params, t)
+    if kind == FIGURE_EIGHT:
+        return _figure_eight_at(params, t)
+    return _ellipse_at(params, t)
+
+
+@jit
+def reference_at(kind, params, t):
+    """The desired pose (x_d, y_d, theta_d) and feed-forward v_d, w_d at time t (v_d == 0: at rest, refused)."""
+    x, y, xd, yd, xdd, ydd = derivatives_at(kind, params, t)
+    theta, v_d, w_d = feed_forward_at(xd, yd, xdd, ydd)
+    return x, y, theta, v_d, w_d
+
+
+@jit
+def _derivatives_batch(kind, params, t):
+    out = np.empty((t.size, 6))
+    for i in range(t.size):
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = derivatives_at(kind, params, t[i])
+    return out
+
+
+@jit
+def _sample_batch(kind, params, t):
+    pose, v_d, w_d = np.empty((t.size, 3)), np.empty(t.size), np.empty(t.size)
+    at_rest = False
+    for i in range(t.size):
+        pose[i, 0], pose[i, 1], pose[i, 2], v_d[i], w_d[i] = reference_at(kind, params, t[i])
+        at_rest |= v_d[i] == 0.0
+    return pose, v_d, w_d, at_rest
 
 
 class Reference:
@@ -36,15 +136,38 @@ class Reference:
 
     type: ClassVar[str]
 
+    @property
+    def kernel_params(self):
+        """(kind, params) for ``derivatives_at`` when the path is built in; None for a path of its own
+        (a subclass that gives its own ``derivatives``)."""
+        if type(self).derivatives is not Reference.derivatives:
+            return None
+        return self._kernel_params()
+
+    def _kernel_params(self):
+        return None
+
     def derivatives(self, t):
-        raise NotImplementedError
+        """(p, p', p'') at the times t, each of shape t.shape + (2,)."""
+        t = np.asarray(t, dtype=float)
+        compiled = self._kernel_params()
+        if compiled is None:
+            raise NotImplementedError("a Reference subclass gives derivatives(t)")
+        kind, params = compiled
+        out = _derivatives_batch(kind, params, np.ascontiguousarray(t.ravel())).reshape(t.shape + (3, 2))
+        return out[..., 0, :], out[..., 1, :], out[..., 2, :]
 
     def sample(self, t) -> ReferenceSample:
         t = np.asarray(t, dtype=float)
-        p, vel, acc = self.derivatives(t)
-        theta, v_d, w_d = feed_forward(vel, acc)
-        pose = np.concatenate([p, theta[..., None]], axis=-1)
-        return ReferenceSample(pose, v_d, w_d)
+        compiled = self.kernel_params
+        if compiled is None:
+            p, vel, acc = self.derivatives(t)
+            theta, v_d, w_d = feed_forward(vel, acc)
+            return ReferenceSample(np.concatenate([p, theta[..., None]], axis=-1), v_d, w_d)
+        pose, v_d, w_d, at_rest = _sample_batch(*compiled, np.ascontiguousarray(t.ravel()))
+        if at_rest:
+            raise ValueError(SPEED_MESSAGE)
+        return ReferenceSample(pose.reshape(t.shape + (3,)), v_d.reshape(t.shape), w_d.reshape(t.shape))
 
 
 def _check_finite(owner, **values):
@@ -68,17 +191,6 @@ def _point(owner, name, value):
     return tuple(float(c) for c in arr)
 
 
-def _on_circle(t, centre, radii, rate, phase):
-    """An ellipse (a circle when the radii are equal) traversed at phase + rate * t."""
-    a = phase + rate * t
-    c, s = np.cos(a), np.sin(a)
-    rx, ry = radii
-    p = np.stack([centre[0] + rx * c, centre[1] + ry * s], axis=-1)
-    vel = np.stack([-rx * rate * s, ry * rate * c], axis=-1)
-    acc = np.stack([-rx * rate**2 * c, -ry * rate**2 * s], axis=-1)
-    return p, vel, acc
-
-
 @dataclass(frozen=True)
 class Line(Reference):
     """Straight line from ``start`` along ``heading`` (rad) at ``speed`` (m/s)."""
@@ -93,11 +205,8 @@ class Line(Reference):
         _check_finite("reference", heading=self.heading)
         _check_positive("reference", speed=self.speed)
 
-    def derivatives(self, t):
-        direction = np.array([math.cos(self.heading), math.sin(self.heading)])
-        p = np.asarray(self.start) + self.speed * t[..., None] * direction
-        vel = np.broadcast_to(self.speed * direction, p.shape)
-        return p, vel, np.zeros_like(p)
+    def _kernel_params(self):
+        return LINE, (*self.start, float(self.heading), float(self.speed), 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -121,9 +230,9 @@ class Circle(Reference):
         if self.direction not in ("ccw", "cw"):
             raise ValueError(f"reference.direction must be 'ccw' or 'cw', got {self.direction!r}")
 
-    def derivatives(self, t):
+    def _kernel_params(self):
         sign = 1.0 if self.direction == "ccw" else -1.0
-        return _on_circle(t, self.centre, (self.radius, self.radius), sign * self.rate, self.phase)
+        return ON_ELLIPSE, (*self.centre, float(self.radius), float(self.radius), sign * self.rate, float(self.phase))
 
 
 @dataclass(frozen=True)
@@ -142,8 +251,8 @@ class Ellipse(Reference):
         _check_positive("reference", semi_axes_a=self.semi_axes[0], semi_axes_b=self.semi_axes[1], rate=self.rate)
         _check_finite("reference", phase=self.phase)
 
-    def derivatives(self, t):
-        return _on_circle(t, self.centre, self.semi_axes, self.rate, self.phase)
+    def _kernel_params(self):
+        return ON_ELLIPSE, (*self.centre, *self.semi_axes, float(self.rate), float(self.phase))
 
 
 @dataclass(frozen=True)
@@ -159,14 +268,8 @@ class FigureEight(Reference):
         object.__setattr__(self, "centre", _point("reference", "centre", self.centre))
         _check_positive("reference", size=self.size, rate=self.rate)
 
-    def derivatives(self, t):
-        a, r = self.size, self.rate
-        s, c = np.sin(r * t), np.cos(r * t)
-        s2, c2 = np.sin(2 * r * t), np.cos(2 * r * t)
-        p = np.stack([self.centre[0] + a * s, self.centre[1] + 0.5 * a * s2], axis=-1)
-        vel = np.stack([a * r * c, a * r * c2], axis=-1)
-        acc = np.stack([-a * r * r * s, -2 * a * r * r * s2], axis=-1)
-        return p, vel, acc
+    def _kernel_params(self):
+        return FIGURE_EIGHT, (float(self.size), *self.centre, float(self.rate), 0.0, 0.0)
 
 
 @dataclass(frozen=True)

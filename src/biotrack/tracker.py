@@ -3,18 +3,45 @@
 ``Tracker.step(t, z)`` runs the same filter and controller kernels as ``simulate``: predict with the
 previous command over the time since the previous call, update with z, then command (v, w) from the
 error to the reference at t. Fed the measurements of a simulated run, it gives that run's commands.
+
+For the components the compiled loop has (``online.supports``) a step is one call of the compiled
+cycle ``online.step``, the state held in a small array; other components go through their objects.
 """
 
 import math
 
 import numpy as np
 
+from . import online
 from .control.limits import CommandLimits
 from .estimation import NoFilter
-from .estimation.health import StepStatus
+from .estimation.filters import check_covariance
+from .estimation.health import REPAIRED, StepStatus, check_bad_covariance
+from .references import SPEED_MESSAGE
 from .robot import tracking_error
 from .scenario import Scenario, load_scenario
 from .validation import check_time_step
+
+
+def _time(t):
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise ValueError(f"t must be a finite time in seconds, got {t!r}") from None
+    if not math.isfinite(t):
+        raise ValueError(f"t must be finite, got {t!r}")
+    return t
+
+
+def _pose(z):
+    """z as a new float64 array of shape (3,)."""
+    try:
+        z = np.array(z, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"z must be a pose (x, y, theta) of three numbers, got {z!r}") from None
+    if z.shape != (3,):
+        raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
+    return z
 
 
 class Tracker:
@@ -23,18 +50,24 @@ class Tracker:
     ``dt`` is the nominal control period (s): the controller's internal states (the shunting neuron)
     integrate over it, while the filter predicts over the time that actually passed between calls.
     ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
+    ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
+    covariance of that estimate. The components are fixed at construction (``compiled`` says
+    whether the step is the compiled cycle).
     """
 
     def __init__(self, reference, controller, filter=None, P0=None, dt=0.01, limits=None, seed=0):
         self.dt = check_time_step(dt)
         self.seed = seed
-        self.reference = reference
-        self.controller = controller
-        self.limits = limits if limits is not None else CommandLimits()
-        self.filter = filter if filter is not None else NoFilter()
+        self._reference = reference
+        self._controller = controller
+        self._limits = limits if limits is not None else CommandLimits()
+        self._filter = filter if filter is not None else NoFilter()
         if P0 is None:  # the filter starts from the first measurement, so from its covariance
-            P0 = getattr(self.filter, "R", None)
-        self._P0 = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float).reshape(3, 3)
+            P0 = getattr(self._filter, "R", None)
+        self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
+        self._compiled = online.supports(reference, controller, self._filter)
+        if self._compiled:
+            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits)
         self.reset()
 
     @classmethod
@@ -43,32 +76,58 @@ class Tracker:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed)
 
+    reference = property(lambda self: self._reference, doc="The reference path.")
+    controller = property(lambda self: self._controller, doc="The tracking controller.")
+    filter = property(lambda self: self._filter, doc="The filter (``NoFilter``: the controller sees z).")
+    limits = property(lambda self: self._limits, doc="The ``CommandLimits`` the commands are held to.")
+
+    @property
+    def compiled(self):
+        """True when ``step`` is one call of the compiled cycle (``online.supports`` the components)."""
+        return self._compiled
+
     def reset(self):
         """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
+        if self._compiled:
+            self._s = online.initial_state()
+            return
         self._belief = None  # the filter's FilterState
         self._t = None
         self._u = None
-        self._state = self.controller.initial_state(1)
+        self._state = self._controller.initial_state(1)
         self._status = None
         self._stopped = False
 
     @property
     def stopped(self):
         """True when the last ``step`` commanded an emergency stop because the estimate was not finite."""
-        return self._stopped
+        return bool(self._s[online.STOPPED]) if self._compiled else self._stopped
 
     @property
     def status(self):
         """The ``StepStatus`` of the last step (None before the first)."""
+        if self._compiled:
+            code = int(self._s[online.STATUS])
+            return None if code < 0 else StepStatus(code)
         return self._status
 
     @property
     def estimate(self):
         """The filter's pose estimate (x, y, theta), or None before the first step."""
+        if self._compiled:
+            s = self._s
+            return s[online.X : online.X + 3].copy() if s[online.STARTED] else None
         return None if self._belief is None else self._belief.x[0].copy()
 
     @property
     def covariance(self):
+        """The estimate's covariance (3, 3); ``P0`` before the first step and after a stop."""
+        if self._compiled:
+            s = self._s
+            if not s[online.STARTED]:
+                return self._P0.copy()
+            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
+            return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
         return self._P0.copy() if self._belief is None else self._belief.P[0].copy()
 
     def step(self, t, z):
@@ -79,43 +138,77 @@ class Tracker:
         command is (0, 0). The command is held to the tracker's ``limits`` (against the previous
         command, from rest at the first step). Should the estimate (or the command) ever not be
         finite, the command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from
-        the next whole measurement.
+        the next whole measurement. t must increase from one step to the next.
         """
+        if not self._compiled:
+            return self._step_objects(t, z)
+        if type(z) is not np.ndarray:
+            t, z = _time(t), _pose(z)
         try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"t must be a finite time in seconds, got {t!r}") from None
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t!r}")
-        z = np.asarray(z, dtype=float)
-        if z.shape != (3,):
-            raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
+            v, w, code = online.step(self._s, self._constants, t, z)
+        except (TypeError, ValueError, OverflowError):  # t not a float, or z not a float64 vector: convert
+            t, z = _time(t), _pose(z)
+            v, w, code = online.step(self._s, self._constants, t, z)
+        if code:
+            return self._finish(code, t, z, v, w)
+        return v, w
+
+    def _finish(self, code, t, z, v, w):
+        """What a compiled step asked for: the update with gaps, an error to raise, warnings to give."""
+        if code == online.GAPS:
+            v, w, code = online.step_with_gaps(self._s, self._constants, t, z, *online.POSE_MODEL)
+        if code >= online.TIME_NOT_FINITE:  # an error: the step changed nothing
+            self._refuse(code, t, z)
+        for flag, where in ((online.WARN_PREDICT, "filter predict"), (online.WARN_UPDATE, "filter update")):
+            if code & flag:
+                check_bad_covariance(np.array([REPAIRED]), "repair", where)
+        return v, w
+
+    def _refuse(self, code, t, z):
+        if code == online.TIME_NOT_FINITE:
+            _time(t)
+        if code == online.NOT_A_POSE:
+            _pose(z)
+        if code == online.TIME_NOT_INCREASING:
+            raise ValueError(f"t must increase from one step to the next (dt = {float(t) - float(self._s[online.TIME])!r} s)")
+        if code == online.STEP_NOT_FINITE:
+            check_time_step(float(t) - float(self._s[online.TIME]))
+        if code == online.PATH_AT_REST:
+            raise ValueError(SPEED_MESSAGE)
+        check_bad_covariance(np.array([REPAIRED]), "raise", "filter predict" if code == online.RAISE_PREDICT else "filter update")
+
+    def _step_objects(self, t, z):
+        """``step`` through the component objects (any filter, controller and reference)."""
+        t, z = _time(t), _pose(z)
+        if self._t is not None:
+            dt = t - self._t
+            if not dt > 0:
+                raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
+            check_time_step(dt)
         if self._belief is None:
             if not np.all(np.isfinite(z)):  # nothing to start from: stay at rest until a whole pose arrives
                 self._status = StepStatus.MISSING
                 return 0.0, 0.0
-            self._belief = self.filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
+            self._belief = self._filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
             self._status = StepStatus.USED
         else:
             dt = t - self._t
-            if not dt > 0:
-                raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
-            belief = self.filter.predict_state(self._belief, self._u, dt)
+            belief = self._filter.predict_state(self._belief, self._u, dt)
             status = belief.status
             if np.all(np.isfinite(belief.x)) and np.all(np.isfinite(belief.P)):  # else: stop, below
-                belief = self.filter.update_state(belief, z[None])
+                belief = self._filter.update_state(belief, z[None])
                 status = status | belief.status
             self._belief, self._status = belief, StepStatus(int(status[0]))
         elapsed = self.dt if self._t is None else t - self._t
         self._t = t
         self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
         if not self._stopped:
-            ref = self.reference.sample(np.array([t]))
+            ref = self._reference.sample(np.array([t]))
             error = tracking_error(ref.pose, self._belief.x)
-            v, w, state = self.controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
-            if self.limits.active:
+            v, w, state = self._controller.command(t, error, ref.v_d, ref.w_d, self._state, self.dt)
+            if self._limits.active:
                 previous = np.zeros((1, 2)) if self._u is None else self._u
-                v, w = self.limits.apply(v, w, previous[:, 0], previous[:, 1], elapsed)
+                v, w = self._limits.apply(v, w, previous[:, 0], previous[:, 1], elapsed)
             self._stopped = not (math.isfinite(v[0]) and math.isfinite(w[0]) and np.all(np.isfinite(state)))
         if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
             self._belief = None

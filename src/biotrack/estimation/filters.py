@@ -29,11 +29,10 @@ from ..geometry import residual, weighted_mean
 from ..validation import check_time_step
 from .health import (
     MISSING,
-    PARTIAL,
-    USED,
     check_bad_covariance,
     covariance_health,
     finite_components,
+    measurement_status,
     take_block,
     take_rows,
 )
@@ -139,7 +138,28 @@ def ukf_innovation(x, P, z, ok, model_h, params, R, Wm, Wc, scale, x_angles, z_a
     return residual(take_rows(z, ok), z_hat, angles), S, Pxz
 
 
+@jit
+def hold_unmeasured(x, z):
+    """No filter's update: z where its components are finite, the previous x elsewhere; and the status
+    (USED, PARTIAL, or MISSING when no component is finite)."""
+    out = x.copy()
+    used = 0
+    for i in range(z.size):
+        if np.isfinite(z[i]):
+            out[i] = z[i]
+            used += 1
+    return out, (MISSING if used == 0 else measurement_status(used, z.size))
+
+
 # ---- batches of robots -----------------------------------------------------------------------
+
+
+@jit
+def _hold_unmeasured_batch(x, z):
+    x_new, status = np.empty_like(z), np.empty(z.shape[0], dtype=np.int8)
+    for i in range(z.shape[0]):
+        x_new[i], status[i] = hold_unmeasured(x[i], z[i])
+    return x_new, status
 
 flags = types.int8[::1]
 
@@ -431,10 +451,8 @@ class NoFilter(Stepwise):
 
     def update_with_status(self, x, P, z):
         z = np.ascontiguousarray(z, dtype=float)
-        ok = np.isfinite(z)
-        count = ok.sum(axis=-1)
-        status = np.where(count == z.shape[-1], USED, np.where(count == 0, MISSING, PARTIAL)).astype(np.int8)
-        return np.where(ok, z, x), P, status
+        x_new, status = _hold_unmeasured_batch(np.ascontiguousarray(np.broadcast_to(x, z.shape), dtype=float), z)
+        return x_new, P, status
 
 
 # The thesis's model has allocation-free kernels of its own (they repair a covariance with ``health``'s).
