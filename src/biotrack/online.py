@@ -1,4 +1,4 @@
-"""The online control cycle compiled: one ``Tracker.step`` is one call of ``step``.
+"""The online control cycle compiled: one ``Tracker.step`` is one call of ``step`` (or ``step_components``).
 
 For the components the compiled closed loop has (``loop``): backstepping or bioinspired control, no
 filter or the EKF or UKF on the thesis's pose model, command limits, and a built-in reference path,
@@ -6,11 +6,8 @@ a step runs the same kernels as ``loop._run``: the filter's two halves (``loop._
 ``loop._correct``), the reference at t (``references.reference_at``), the soft start and the law
 (``loop._law``), and ``limit_command``. The tracker's state lives in one small float64 array that
 the kernel updates in place, its constants in another, built once (``constants``); nothing is
-allocated on the way for a whole measured pose.
-
-A measurement with some components missing goes to ``step_with_gaps``, which corrects with the
-general kernels of ``estimation.filters`` over the finite components (as the filter objects do),
-given the model's h and H.
+allocated on the way for a whole measured pose. A pose with some components not finite is corrected
+from the others by the general kernels of ``estimation.filters`` (as the filter objects do).
 
 The kernels report what Python must do through an integer code: 0 when all is done, else the bits
 ``WARN_PREDICT`` / ``WARN_UPDATE`` (a covariance was repaired: warn) or one of the error codes,
@@ -23,12 +20,12 @@ import numpy as np
 from numba import types
 
 from . import loop
-from ._jit import MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN, jit, kernel, vec
+from ._jit import jit, kernel, vec
 from .control import Backstepping, Bioinspired, limit_command, soft_start
 from .estimation import ExtendedKalmanFilter, NoFilter, UnscentedKalmanFilter, pose
 from .estimation.filters import ekf_update, hold_unmeasured, ukf_update
 from .estimation.health import MISSING, REPAIRED, USED
-from .estimation.models import pose_measurement, pose_measurement_jacobian
+from .estimation.models import pose_measurement_jacobian
 from .references import reference_at
 
 # ---- the state array: what a tracker carries from one step to the next ----------------------------
@@ -57,12 +54,7 @@ CONSTANTS_SIZE = 72
 
 # ---- what a step returns besides (v, w) ----------------------------------------------------------
 WARN_PREDICT, WARN_UPDATE = 1, 2
-TIME_NOT_FINITE, NOT_A_POSE, TIME_NOT_INCREASING, STEP_NOT_FINITE, PATH_AT_REST, GAPS, RAISE_PREDICT, RAISE_UPDATE = (
-    4 * k for k in range(1, 9)
-)
-
-POSE_MODEL = (pose_measurement, pose_measurement_jacobian)
-"""h and H of the thesis's model, for ``step_with_gaps``."""
+TIME_NOT_FINITE, NOT_A_POSE, TIME_NOT_INCREASING, STEP_NOT_FINITE, PATH_AT_REST, RAISE_PREDICT, RAISE_UPDATE = (4 * k for k in range(1, 8))
 
 STEP_SIGNATURE = types.Tuple((types.float64, types.float64, types.int64))
 
@@ -130,12 +122,10 @@ def _finite(x, P):
 
 
 @jit
-def _elapsed(s, c, t, z):
+def _elapsed(s, c, t):
     """(0, seconds since the last step, or the nominal period before the first), or (error code, dt)."""
     if not math.isfinite(t):
         return TIME_NOT_FINITE, 0.0
-    if z.size != 3:
-        return NOT_A_POSE, 0.0
     if s[TIMED] == 0.0:
         return 0, c[DT]
     dt = t - s[TIME]
@@ -156,13 +146,6 @@ def _predicted(s, c, dt):
     if status & REPAIRED:
         code = RAISE_PREDICT if c[RAISE] else WARN_PREDICT
     return x, P, status, code
-
-
-@jit
-def _update_code(c, updated, code):
-    if updated & REPAIRED:
-        return RAISE_UPDATE if c[RAISE] else code | WARN_UPDATE
-    return code
 
 
 @jit
@@ -195,17 +178,36 @@ def _command(s, c, t, elapsed, x, P, status, code):
     return v, w, code
 
 
-@kernel(STEP_SIGNATURE(vec, vec, types.float64, vec))
-def step(s, c, t, z):
-    """One control cycle: filter the pose z measured at time t and return (v, w, code); s is updated.
+@jit
+def _corrected_with_gaps(c, kind, x, P, z):
+    """The correction from the finite components of z alone: the general kernels of the filters with
+    the pose model's h and H (as the filter objects), or, without a filter, z where it is finite."""
+    xa = np.array([x[0], x[1], x[2]])
+    if kind == loop.NO_FILTER:
+        xa, updated = hold_unmeasured(xa, z)
+        return (xa[0], xa[1], xa[2]), P, updated
+    p00, p01, p02, p11, p12, p22 = P
+    Pa = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+    R, gates, params = c[R_FULL : R_FULL + 9].copy().reshape((3, 3)), c[GATES : GATES + 4].copy(), np.zeros(0)
+    angles = np.array([False, False, True])  # the pose model's (``geometry.POSE_ANGLES``)
+    if kind == loop.UKF:
+        Wm, Wc = c[WM : WM + 7].copy(), c[WC : WC + 7].copy()
+        xa, Pa, updated = ukf_update(xa, Pa, z, None, params, R, Wm, Wc, c[SCALE], angles, angles, gates)
+    else:
+        xa, Pa, updated = ekf_update(xa, Pa, z, None, None, params, R, angles, angles, gates)
+    return (xa[0], xa[1], xa[2]), (Pa[0, 0], Pa[0, 1], Pa[0, 2], Pa[1, 1], Pa[1, 2], Pa[2, 2]), updated
+
+
+@jit
+def _cycle(s, c, t, z0, z1, z2):
+    """One control cycle: filter the pose (z0, z1, z2) measured at time t; returns (v, w, code), s updated.
 
     Until the first whole pose the command is (0, 0) (MISSING); that pose starts the filter. A pose
-    with some but not all components finite returns GAPS for the filters (``step_with_gaps``).
+    with non-finite components is corrected from the finite ones.
     """
-    error, elapsed = _elapsed(s, c, t, z)
+    error, elapsed = _elapsed(s, c, t)
     if error:
         return 0.0, 0.0, error
-    z0, z1, z2 = z[0], z[1], z[2]
     whole = math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
     if s[STARTED] == 0.0:
         if not whole:  # nothing to start from: stay at rest until a whole pose arrives
@@ -213,8 +215,6 @@ def step(s, c, t, z):
             return 0.0, 0.0, 0
         return _command(s, c, t, elapsed, (z0, z1, z2), _six(c, P0_6), USED, 0)
     kind = int(c[FILTER])
-    if not whole and kind != loop.NO_FILTER:
-        return 0.0, 0.0, GAPS
     x, P, status, code = _predicted(s, c, elapsed)
     if code == RAISE_PREDICT:
         return 0.0, 0.0, code
@@ -222,39 +222,24 @@ def step(s, c, t, z):
         if whole:
             x, P, updated = loop._correct(kind, x, P, (z0, z1, z2), _six(c, R6), _seven(c, WM), _seven(c, WC), c[SCALE], c[GATE])
         else:
-            held, updated = hold_unmeasured(np.array([x[0], x[1], x[2]]), z)
-            x = (held[0], held[1], held[2])
+            x, P, updated = _corrected_with_gaps(c, kind, x, P, np.array([z0, z1, z2]))
         status |= updated
-        code = _update_code(c, updated, code)
-        if code == RAISE_UPDATE:
-            return 0.0, 0.0, code
+        if updated & REPAIRED:
+            if c[RAISE]:
+                return 0.0, 0.0, RAISE_UPDATE
+            code |= WARN_UPDATE
     return _command(s, c, t, elapsed, x, P, status, code)
 
 
-@kernel(STEP_SIGNATURE(vec, vec, types.float64, vec, MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN))
-def step_with_gaps(s, c, t, z, h, H):
-    """``step`` for a running EKF or UKF and a pose with non-finite components: the correction uses the
-    finite ones, through the general kernels with the model's h and H (as the filter objects)."""
-    error, elapsed = _elapsed(s, c, t, z)
-    if error:
-        return 0.0, 0.0, error
-    x, P, status, code = _predicted(s, c, elapsed)
-    if code == RAISE_PREDICT:
-        return 0.0, 0.0, code
-    if _finite(x, P):
-        xa = np.array([x[0], x[1], x[2]])
-        p00, p01, p02, p11, p12, p22 = P
-        Pa = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-        R, gates, params = c[R_FULL : R_FULL + 9].copy().reshape((3, 3)), c[GATES : GATES + 4].copy(), np.zeros(0)
-        angles = np.array([False, False, True])  # the pose model's (``geometry.POSE_ANGLES``)
-        if int(c[FILTER]) == loop.UKF:
-            Wm, Wc = c[WM : WM + 7].copy(), c[WC : WC + 7].copy()
-            xa, Pa, updated = ukf_update(xa, Pa, z, h, params, R, Wm, Wc, c[SCALE], angles, angles, gates)
-        else:
-            xa, Pa, updated = ekf_update(xa, Pa, z, h, H, params, R, angles, angles, gates)
-        x, P = (xa[0], xa[1], xa[2]), (Pa[0, 0], Pa[0, 1], Pa[0, 2], Pa[1, 1], Pa[1, 2], Pa[2, 2])
-        status |= updated
-        code = _update_code(c, updated, code)
-        if code == RAISE_UPDATE:
-            return 0.0, 0.0, code
-    return _command(s, c, t, elapsed, x, P, status, code)
+@kernel(STEP_SIGNATURE(vec, vec, types.float64, vec))
+def step(s, c, t, z):
+    """``_cycle`` for a pose z given as a float64 vector."""
+    if z.size != 3:
+        return 0.0, 0.0, NOT_A_POSE if math.isfinite(t) else TIME_NOT_FINITE
+    return _cycle(s, c, t, z[0], z[1], z[2])
+
+
+@kernel(STEP_SIGNATURE(vec, vec, types.float64, types.float64, types.float64, types.float64))
+def step_components(s, c, t, x, y, theta):
+    """``_cycle`` for a pose given as its three components."""
+    return _cycle(s, c, t, x, y, theta)

@@ -142,11 +142,15 @@ class Tracker:
         """
         if not self._compiled:
             return self._step_objects(t, z)
-        if type(z) is not np.ndarray:
-            t, z = _time(t), _pose(z)
-        try:
-            v, w, code = online.step(self._s, self._constants, t, z)
-        except (TypeError, ValueError, OverflowError):  # t not a float, or z not a float64 vector: convert
+        kind = type(z)
+        try:  # the two entry points take t and the pose as floats, converted by numba: no Python copies
+            if kind is np.ndarray:
+                v, w, code = online.step(self._s, self._constants, t, z)
+            elif (kind is list or kind is tuple) and len(z) == 3:
+                v, w, code = online.step_components(self._s, self._constants, t, *z)
+            else:
+                raise TypeError
+        except (TypeError, ValueError, OverflowError):  # t or z of another kind: convert (or refuse) them
             t, z = _time(t), _pose(z)
             v, w, code = online.step(self._s, self._constants, t, z)
         if code:
@@ -154,10 +158,8 @@ class Tracker:
         return v, w
 
     def _finish(self, code, t, z, v, w):
-        """What a compiled step asked for: the update with gaps, an error to raise, warnings to give."""
-        if code == online.GAPS:
-            v, w, code = online.step_with_gaps(self._s, self._constants, t, z, *online.POSE_MODEL)
-        if code >= online.TIME_NOT_FINITE:  # an error: the step changed nothing
+        """What a compiled step asked for: an error to raise (the step changed nothing) or warnings."""
+        if code >= online.TIME_NOT_FINITE:
             self._refuse(code, t, z)
         for flag, where in ((online.WARN_PREDICT, "filter predict"), (online.WARN_UPDATE, "filter update")):
             if code & flag:

@@ -37,7 +37,7 @@ from .health import (
     take_rows,
 )
 from .kalman import gated_correct, linear_predict
-from .models import StateSpaceModel, linear_f, unicycle_pose_model
+from .models import StateSpaceModel, linear_f, pose_measurement, pose_measurement_jacobian, unicycle_pose_model
 from .sigma_points import SigmaPoints, sigma_points
 from .state import Stepwise
 
@@ -46,6 +46,23 @@ from .state import Stepwise
 # an update's says what was done with z (USED, PARTIAL, MISSING, REJECTED), plus REPAIRED. P is
 # checked (``covariance_health``: symmetrised, repaired if it has no Cholesky factor) on the way in
 # and on the way out.
+
+
+@jit
+def _measured(model_h, x, params):
+    """h(x); a model function given as None is the thesis's pose model's (for compiled callers that name
+    no function: a function passed inside compiled code could not be cached)."""
+    if model_h is None:
+        return pose_measurement(x, params)
+    return model_h(x, params)
+
+
+@jit
+def _jacobian(model_H, x, params):
+    """H(x), as ``_measured``."""
+    if model_H is None:
+        return pose_measurement_jacobian(x, params)
+    return model_H(x, params)
 
 
 @jit
@@ -61,8 +78,8 @@ def ekf_predict(x, P, u, dt, model_f, model_F, params, Q):
 @jit
 def ekf_innovation(x, P, z, ok, model_h, model_H, params, R, z_angles):
     """Innovation y = z - h(x) over the components ``ok``, its covariance S = H P H^T + R and P H^T (2.28-2.30)."""
-    H = take_rows(model_H(x, params), ok)
-    y = take_rows(residual(z, model_h(x, params), z_angles), ok)
+    H = take_rows(_jacobian(model_H, x, params), ok)
+    y = take_rows(residual(z, _measured(model_h, x, params), z_angles), ok)
     PHt = P @ H.T
     return y, H @ PHt + take_block(R, ok), PHt
 
@@ -129,7 +146,7 @@ def ukf_innovation(x, P, z, ok, model_h, params, R, Wm, Wc, scale, x_angles, z_a
     X = sigma_points(x, P, scale)
     Z = np.empty((X.shape[0], ok.size))
     for i in range(X.shape[0]):
-        Z[i] = take_rows(model_h(X[i], params), ok)
+        Z[i] = take_rows(_measured(model_h, X[i], params), ok)
     angles = take_rows(z_angles, ok)
     z_hat, S = unscented_transform(Z, Wm, Wc, take_block(R, ok), angles)
     Pxz = np.zeros((x.size, ok.size))
