@@ -6,6 +6,8 @@ processes (set ``NUMBA_DISABLE_JIT=1`` to run it as plain Python, e.g. under a d
 
 Model functions (a filter's f, h and their Jacobians) are passed to the kernels as first-class
 functions of fixed signature, so one compiled, cached kernel serves every model, the user's included.
+Nothing compiles at import: a kernel compiles (or loads from the cache) on its first call, so a process
+pays only for the kernels it uses. The cache is kept per state of the package's sources.
 """
 
 import hashlib
@@ -14,7 +16,9 @@ from pathlib import Path
 
 import numba
 from numba import types
-from numba.core import caching
+from numba.core import caching, typeinfer
+from numba.core.compiler_lock import global_compiler_lock
+from numba.core.registry import CPUDispatcher
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -76,6 +80,59 @@ MEASUREMENT_FN = types.FunctionType(vec(vec, vec))
 MEASUREMENT_JACOBIAN_FN = types.FunctionType(mat(vec, vec))
 
 
+class _OnFirstCall(CPUDispatcher):
+    """A dispatcher of one fixed signature, compiled (or loaded from the cache) on its first use.
+
+    ``numba.njit(signature)`` compiles at import, so every process would pay for every entry point
+    of the package, used or not. This one waits for its first call, from Python or from another
+    kernel, then compiles exactly that signature and stops compiling, which leaves it as
+    ``numba.njit(signature)`` would have: model functions passed in are converted to the signature's
+    first-class function types (one cached kernel for every model) instead of each compiling a
+    specialisation of its own that the cache cannot keep.
+    """
+
+    _signature = None
+
+    def _compile_signature(self):
+        with global_compiler_lock:  # two threads' first calls: one compiles, the other then finds it done
+            if self._can_compile:
+                with typeinfer.register_dispatcher(self):
+                    self.compile(self._signature)
+                self.disable_compile()
+
+    def _compile_for_args(self, *args, **kws):  # a call from Python that matched nothing compiled
+        if not self._can_compile:
+            return super()._compile_for_args(*args, **kws)
+        self._compile_signature()
+        return self  # numba calls it again with the arguments, now against the signature
+
+    def get_call_template(self, args, kws):  # a call from another kernel, being typed
+        self._compile_signature()
+        return super().get_call_template(args, kws)
+
+    def get_compile_result(self, sig):  # passed to a kernel as a first-class function
+        self._compile_signature()
+        return super().get_compile_result(sig)
+
+    def _reduce_states(self):
+        return dict(super()._reduce_states(), signature=self._signature)
+
+    @classmethod
+    def _rebuild(cls, uuid, py_func, locals, targetoptions, can_compile, sigs, signature):
+        self = super()._rebuild(uuid, py_func, locals, targetoptions, can_compile, sigs)
+        self._signature = signature
+        return self
+
+
 def kernel(signature):
-    """Compile with a fixed signature (needed where model functions are arguments), cached."""
-    return numba.njit(signature, cache=True, error_model="numpy")
+    """Compile with a fixed signature (needed where model functions are arguments), cached, on first use."""
+
+    def decorate(fn):
+        if numba.config.DISABLE_JIT:
+            return fn
+        dispatcher = _OnFirstCall(fn, targetoptions={"nopython": True, "error_model": "numpy"})
+        dispatcher.enable_caching()
+        dispatcher._signature = signature
+        return dispatcher
+
+    return decorate

@@ -1,0 +1,104 @@
+"""Start-up: importing biotrack loads no heavy module it does not need and compiles nothing; the kernels of
+fixed signature compile on first use, to that signature; the on-disk cache is keyed by every source file,
+so a changed callee never leaves a stale caller."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+import biotrack
+from biotrack import _jit
+from biotrack.estimation import filters
+from biotrack.estimation.models import linear_model
+
+PACKAGE = Path(biotrack.__file__).resolve().parent
+
+
+def _child(code, **env):
+    """Run ``code`` in a fresh interpreter; its last line of output, parsed as JSON."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env={**os.environ, **env}).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_importing_the_cli_loads_no_plotting_tables_or_optimiser_and_compiles_nothing(tmp_path):
+    loaded = _child(
+        "import json, sys, numba, biotrack, biotrack.cli\n"
+        "from biotrack._jit import _OnFirstCall\n"
+        "kernels = [obj for mod in list(sys.modules.values()) if (mod.__name__ or '').startswith('biotrack')\n"
+        "           for obj in vars(mod).values() if isinstance(obj, _OnFirstCall)]\n"
+        "jitted = [obj for mod in list(sys.modules.values()) if (mod.__name__ or '').startswith('biotrack')\n"
+        "          for obj in vars(mod).values() if isinstance(obj, numba.core.registry.CPUDispatcher)]\n"
+        "heavy = ['matplotlib', 'pandas', 'rich', 'scipy.stats', 'scipy.optimize', 'filterpy', 'jax']\n"
+        "print(json.dumps({'heavy': [m for m in heavy if m in sys.modules], 'kernels': len(set(kernels)),\n"
+        "                  'compiled': sorted({k.py_func.__qualname__ for k in jitted if k.signatures})}))",
+        NUMBA_CACHE_DIR=str(tmp_path),
+    )
+    assert loaded["heavy"] == []
+    assert loaded["kernels"] >= 10  # the filters' batch entry points, each waiting for its first call
+    assert loaded["compiled"] == []
+
+
+def test_a_fixed_signature_kernel_compiles_that_signature_on_first_use_and_no_other():
+    kernel = filters._ukf_predict_batch
+    assert isinstance(kernel, _jit._OnFirstCall)
+    models = [linear_model([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]], [[1.0, 0.0]]),
+              linear_model([[1.0, 0.2], [0.0, 0.9]], [[0.1], [0.1]], [[1.0, 1.0]])]
+    x, P, u = np.zeros((4, 2)), np.tile(np.eye(2), (4, 1, 1)), np.ones((4, 1))
+    for model in models:  # two models, two process functions: one compiled kernel serves both
+        f = filters.UnscentedKalmanFilter(model=model, Q=1e-3, R=1e-2)
+        x_new, P_new = f.predict(x, P, u, 0.1)
+        np.testing.assert_allclose(x_new, np.tile(model.params[7:9], (4, 1)), atol=1e-12)  # A 0 + B 1
+    assert kernel.signatures == [kernel._signature.args]
+    assert not kernel._can_compile
+    assert any(isinstance(a, numba.types.FunctionType) for a in kernel.signatures[0])
+    with pytest.raises(TypeError):  # arguments of other types are refused as numba.njit(signature) refuses them
+        kernel(x.astype(np.float32), P, u, 0.1, models[0].f, models[0].params, np.eye(2), *f._weights, models[0].state_angles)
+
+
+def test_a_fixed_signature_kernel_called_first_from_another_kernel():
+    """The first call may come from compiled code: typing that call compiles the signature."""
+    model = linear_model([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]], [[1.0, 0.0]])
+    kernel = filters._ekf_innovation_batch
+
+    @numba.njit
+    def caller(x, P, z, h, H, params, R, angles):
+        return kernel(x, P, z, h, H, params, R, angles)
+
+    x, P, z, R = np.zeros((3, 2)), np.tile(np.eye(2), (3, 1, 1)), np.ones((3, 1)), np.eye(1) * 0.1
+    y, S = caller(x, P, z, model.h, model.H, model.params, R, model.meas_angles)
+    expected = filters.KalmanFilter(model=model, Q=0.0, R=0.1).innovation(x, P, z)
+    assert np.array_equal(y, expected[0]) and np.array_equal(S, expected[1])
+    assert len(kernel.signatures) == 1 and not kernel._can_compile
+
+
+def test_the_cache_is_keyed_by_every_source_file(tmp_path):
+    """A caller whose callee (in another file) changed is compiled anew, never loaded stale.
+
+    numba's own cache checks a kernel against its own file only: ``robot.body_error`` would keep the old
+    ``geometry.wrap_scalar`` compiled into it. Here a copy of the package is run three times on one cache:
+    compiled, then loaded from the cache, then, with ``wrap_scalar`` changed, compiled again with the change.
+    """
+    shutil.copytree(PACKAGE, tmp_path / "src" / "biotrack", ignore=shutil.ignore_patterns("__pycache__"))
+    code = ("import json, biotrack.robot as r\n"
+            "value = r.body_error(0.0, 0.0, 4.0, 0.0, 0.0, 0.0)[2]\n"
+            "print(json.dumps({'file': r.__file__, 'value': value, 'hits': sum(r.body_error.stats.cache_hits.values())}))")
+    env = {"PYTHONPATH": str(tmp_path / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    first, second = _child(code, **env), _child(code, **env)
+    assert first["file"].startswith(str(tmp_path))
+    assert first["value"] == pytest.approx(4.0 - 2 * np.pi) and first["hits"] == 0
+    assert second["value"] == first["value"] and second["hits"] == 1
+
+    geometry = tmp_path / "src" / "biotrack" / "geometry.py"
+    text = geometry.read_text()
+    assert text.count("    if -math.pi < a <= math.pi:\n") == 1
+    geometry.write_text(text.replace("    if -math.pi < a <= math.pi:\n", "    if True:  # no wrapping\n"))
+    third = _child(code, **env)
+    assert third["value"] == 4.0 and third["hits"] == 0
+    assert len(list((tmp_path / "cache").glob("kernels-*"))) == 2  # one folder per state of the sources
