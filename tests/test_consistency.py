@@ -130,3 +130,14 @@ def test_the_cli_json_has_a_consistency_section():
 def test_consistency_needs_a_filter():
     with pytest.raises(ValueError, match="consistency needs a filter"):
         biotrack.simulate("line-4").consistency()
+
+
+def test_the_chi_square_quantiles_are_scipy_stats_own():
+    """``chi2_quantile`` (no scipy.stats import at start-up) gives chi2.ppf's numbers, bit for bit."""
+    from biotrack.consistency import chi2_quantile
+
+    rng = np.random.default_rng(3)
+    q = np.concatenate([rng.uniform(0, 1, 500), [1e-12, 0.025, 0.5, 0.95, 0.975, 0.99, 1 - 1e-12]])
+    dof = np.concatenate([rng.integers(1, 10**6, 250), rng.uniform(0.01, 50, 257)])
+    assert np.array_equal(chi2_quantile(q, dof), chi2.ppf(q, dof))
+    assert np.isnan(chi2_quantile(0.5, 0)) and np.isnan(chi2_quantile(0.5, -1.0))

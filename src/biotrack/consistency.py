@@ -22,9 +22,22 @@ whose measurement is complete (every component finite) count.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from .geometry import pose_residual
+
+
+def chi2_quantile(probability, dof):
+    """The chi-square quantile of ``probability`` in (0, 1) for ``dof`` degrees of freedom (NaN where dof <= 0).
+
+    The same numbers as ``scipy.stats.chi2.ppf`` (its formula, 2 P^-1(dof / 2, probability) with P the
+    regularised lower incomplete gamma function), without importing ``scipy.stats``, which would
+    cost a single run more time than the run itself.
+    """
+    from scipy.special import gammaincinv
+
+    dof = np.asarray(dof, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.where(dof > 0, 2.0 * gammaincinv(np.where(dof > 0, dof, 1.0) / 2, probability), np.nan)[()]
 
 
 def _normalised_squares(d, C):
@@ -35,7 +48,7 @@ def _normalised_squares(d, C):
 def _interval(dof, count, probability):
     """Two-sided interval of the mean of ``count`` chi-square(dof / count) variables: chi2(dof) / count."""
     tail = 0.5 * (1.0 - probability)
-    return chi2.ppf(tail, dof) / count, chi2.ppf(1.0 - tail, dof) / count
+    return chi2_quantile(tail, dof) / count, chi2_quantile(1.0 - tail, dof) / count
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import Bounds, minimize
-from threadpoolctl import ThreadpoolController
 
 from .._jit import jit
 from ..robot import unicycle_step
@@ -33,6 +31,8 @@ _blas = []  # the process's ThreadpoolController, found once (finding the librar
 
 def _one_blas_thread():
     if not _blas:
+        from threadpoolctl import ThreadpoolController
+
         _blas.append(ThreadpoolController())
     return _blas[0].limit(limits=1, user_api="blas")
 
@@ -137,6 +137,8 @@ class MPC(Controller):
     @property
     def bounds(self):
         """L-BFGS-B's box: v_min <= v_j <= v_max and -w_max <= w_j <= w_max for each planned command."""
+        from scipy.optimize import Bounds  # imported on first use: a run without MPC never needs scipy.optimize
+
         return Bounds(np.tile([self.v_min, -self.w_max], self.horizon), np.tile([self.v_max, self.w_max], self.horizon))
 
     def plan(self, e, v_d, w_d, previous):
@@ -144,6 +146,8 @@ class MPC(Controller):
         return self._plan(e, v_d, w_d, previous, self.bounds)
 
     def _plan(self, e, v_d, w_d, previous, bounds):
+        from scipy.optimize import minimize
+
         ref = predicted_reference(e[0], e[1], e[2], v_d, w_d, self.step, self.horizon)
         z0 = np.clip(previous, bounds.lb, bounds.ub)
         args = (ref, previous[:2].copy(), v_d, w_d, self.step, self.q_position, self.q_heading, self.r_speed, self.r_rate)

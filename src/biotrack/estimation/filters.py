@@ -286,9 +286,9 @@ def gate_thresholds(probability, m):
     """chi-square quantiles for 0..m measured components (index k: k components); inf without a gate."""
     gate = np.full(m + 1, np.inf)
     if probability is not None:
-        from scipy.stats import chi2
+        from ..consistency import chi2_quantile
 
-        gate[1:] = chi2.ppf(probability, np.arange(1, m + 1))
+        gate[1:] = chi2_quantile(probability, np.arange(1, m + 1))
     return gate
 
 
