@@ -103,6 +103,29 @@ def test_the_pose_ekf_kernels_equal_the_general_ones(seed):
     np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-10, atol=1e-14)
 
 
+@given(st.integers(0, 2**32 - 1), st.floats(1e-3, 2.0), st.sampled_from(["ukf", "ekf"]))
+def test_the_pose_innovations_equal_the_general_ones(seed, spread, kind):
+    """``innovation`` of the filter objects on the thesis's model (pose kernels) and on the same model
+    given as a user would (general kernels): the Kalman form, the UKF's sigma-point form beyond
+    ``SHORTCUT_SPREAD``, and NaN components, which give NaN in y and leave S whole."""
+    rng = np.random.default_rng(seed)
+    runs = 4
+    x = np.column_stack([rng.normal(size=runs), rng.normal(size=runs), rng.uniform(-np.pi, np.pi, runs)])
+    P = np.stack([_covariance(rng, spread) for _ in range(runs)])
+    z = x + rng.normal(size=(runs, 3)) * 0.1
+    z[1, 1] = np.nan
+    z[2] = np.nan
+    build = UnscentedKalmanFilter if kind == "ukf" else ExtendedKalmanFilter
+    fast = build(Q=1e-4, R=_covariance(rng, 0.05))
+    general = build(model=_user_pose_model(), Q=fast.Q, R=fast.R)
+    assert fast._pose and not general._pose
+    (y_fast, S_fast), (y_gen, S_gen) = fast.innovation(x, P, z), general.innovation(x, P, z)
+    assert np.array_equal(np.isnan(y_fast), np.isnan(z)) and np.array_equal(np.isnan(y_gen), np.isnan(z))
+    size = max(1.0, np.abs(P).max())
+    np.testing.assert_allclose(y_fast, y_gen, rtol=0, atol=1e-12 * size)
+    np.testing.assert_allclose(S_fast, S_gen, rtol=0, atol=1e-12 * size)
+
+
 @pytest.mark.parametrize(("name", "filter_type"), [("circle-noise", "ukf"), ("line-noise", "ekf")])
 def test_the_compiled_loop_equals_the_general_kernels_step_by_step(name, filter_type):
     """The user-model route (FunctionType kernels) fed the compiled run's commands and measurements."""

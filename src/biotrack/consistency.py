@@ -151,6 +151,15 @@ class Consistency:
         return "\n".join(lines)
 
 
+def _rows(a):
+    """(runs, steps, ...) -> (runs * steps, ...): robot-steps as the rows of one batch."""
+    return a.reshape(-1, *a.shape[2:])
+
+
+_REPLAY_ROWS = 1 << 16
+"""Robot-steps whose prior is replayed in one call of the filter (bounds the memory of the replay)."""
+
+
 def consistency(result, probability=0.95):
     """NEES and NIS of ``result``'s filter against the ``probability`` chi-square intervals.
 
@@ -170,11 +179,16 @@ def consistency(result, probability=0.95):
     nees = _normalised_squares(pose_residual(result.true_pose, result.estimate), result.covariance)
     runs, steps = result.v.shape
     nis = np.full((runs, steps), np.nan)
-    for k in range(steps):
-        z = result.measurement[:, k + 1]
-        prior = filt.predict(result.estimate[:, k], result.covariance[:, k], np.stack([result.v[:, k], result.w[:, k]], axis=1), sc.dt)
+    chunk = max(1, _REPLAY_ROWS // runs)  # steps replayed at once: the priors of all steps are independent
+    for k in range(0, steps, chunk):
+        ks = slice(k, min(k + chunk, steps))
+        u = np.stack([result.v[:, ks], result.w[:, ks]], axis=-1)
+        z = _rows(result.measurement[:, ks.start + 1 : ks.stop + 1])
+        prior = filt.predict(_rows(result.estimate[:, ks]), _rows(result.covariance[:, ks]), _rows(u), sc.dt)
         y, S = filt.innovation(*prior, z)
         complete = np.all(np.isfinite(z), axis=1)
-        nis[complete, k] = _normalised_squares(y[complete], S[complete])
+        part = np.full(z.shape[0], np.nan)
+        part[complete] = _normalised_squares(y[complete], S[complete])
+        nis[:, ks] = part.reshape(runs, -1)
     m = result.measurement.shape[-1]
     return Consistency(runs, probability, ChiSquareCheck.from_values(nees, 3, probability), ChiSquareCheck.from_values(nis, m, probability))

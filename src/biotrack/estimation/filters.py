@@ -398,6 +398,8 @@ class KalmanFilter(Filter):
 
     def _innovation(self, x, P, z):
         m = self.model
+        if self._pose:
+            return pose.innovation_batch(x, P, z, self._pose_noise[1], (0.0,) * 7, (0.0,) * 7, 1.0, False)
         return _ekf_innovation_batch(x, P, z, m.h, m.H, m.params, self.R, m.meas_angles)
 
 
@@ -446,6 +448,8 @@ class UnscentedKalmanFilter(Filter):
 
     def _innovation(self, x, P, z):
         m = self.model
+        if self._pose:
+            return pose.innovation_batch(x, P, z, self._pose_noise[1], *self._pose_weights, True)
         return _ukf_innovation_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles)
 
 

@@ -204,32 +204,19 @@ def _correct(x, P, y, S, C, gate):
 
 
 @jit
-def correct(x, P, z, R, gate):
-    """Kalman correction with the full pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
-
-    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T;
-    P is checked on the way in as on the way out.
-    """
-    P, repaired_in = health(P)
+def _kalman_innovation(x, P, z, R):
+    """The full-pose measurement's innovation (H = I, 2.28-2.30): y = z - x with the heading residual
+    wrapped, S = P + R, and the cross-covariance P as a row-major 9-tuple; (y, S, C) as ``_correct`` takes them."""
     p00, p01, p02, p11, p12, p22 = P
     S = (p00 + R[0], p01 + R[1], p02 + R[2], p11 + R[3], p12 + R[4], p22 + R[5])
     y = (z[0] - x[0], z[1] - x[1], wrap_scalar(z[2] - x[2]))
-    x, P, status = _correct(x, P, y, S, (p00, p01, p02, p01, p11, p12, p02, p12, p22), gate)
-    return x, P, status | repaired_in
+    return y, S, (p00, p01, p02, p01, p11, p12, p02, p12, p22)
 
 
 @jit
-def ukf_update(x, P, z, R, Wm, Wc, scale, gate):
-    """UKF correction (2.42-2.48) with the full pose measured; returns (x, P, status).
-
-    The Kalman form (``correct``) while the points' heading spread sqrt(scale P_thth) is below
-    ``SHORTCUT_SPREAD``; beyond it, the sigma-point correction with Z = X: z_hat their mean, S = R
-    plus their weighted outer products about z_hat, Pxz their cross products about x and z_hat.
-    """
-    P, repaired_in = health(P)
-    if scale * P[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD:
-        x, P, status = correct(x, P, z, R, gate)
-        return x, P, status | repaired_in
+def _sigma_innovation(x, P, z, R, Wm, Wc, scale):
+    """The UKF's innovation from sigma points of (x, P) with Z = X (2.42-2.45): z_hat their mean, S = R
+    plus their weighted outer products about z_hat, Pxz their cross products about x and z_hat."""
     X = sigma_points(x, P, scale)
     h = _mean(X, Wm)
     s00, s01, s02, s11, s12, s22 = R
@@ -253,7 +240,37 @@ def ukf_update(x, P, z, R, Wm, Wc, scale, gate):
         c21 += Wc[i] * (e2 * d1)
         c22 += Wc[i] * (e2 * d2)
     y = (z[0] - h[0], z[1] - h[1], wrap_scalar(z[2] - h[2]))
-    x, P, status = _correct(x, P, y, (s00, s01, s02, s11, s12, s22), (c00, c01, c02, c10, c11, c12, c20, c21, c22), gate)
+    return y, (s00, s01, s02, s11, s12, s22), (c00, c01, c02, c10, c11, c12, c20, c21, c22)
+
+
+@jit
+def ukf_innovation(x, P, z, R, Wm, Wc, scale):
+    """The (y, S, Pxz) the UKF corrects with: the Kalman form while the points' heading spread
+    sqrt(scale P_thth) is below ``SHORTCUT_SPREAD``, the sigma-point form beyond it."""
+    if scale * P[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD:
+        return _kalman_innovation(x, P, z, R)
+    return _sigma_innovation(x, P, z, R, Wm, Wc, scale)
+
+
+@jit
+def correct(x, P, z, R, gate):
+    """Kalman correction with the full pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
+
+    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T;
+    P is checked on the way in as on the way out.
+    """
+    P, repaired_in = health(P)
+    y, S, C = _kalman_innovation(x, P, z, R)
+    x, P, status = _correct(x, P, y, S, C, gate)
+    return x, P, status | repaired_in
+
+
+@jit
+def ukf_update(x, P, z, R, Wm, Wc, scale, gate):
+    """UKF correction (2.42-2.48) with the full pose measured, from ``ukf_innovation``; returns (x, P, status)."""
+    P, repaired_in = health(P)
+    y, S, C = ukf_innovation(x, P, z, R, Wm, Wc, scale)
+    x, P, status = _correct(x, P, y, S, C, gate)
     return x, P, status | repaired_in
 
 
@@ -328,3 +345,17 @@ def correct_batch(x, P, z, R, gate):
         xi, Pi, status[i] = correct(xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, gate)
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
+
+
+@jit
+def innovation_batch(x, P, z, R, Wm, Wc, scale, unscented):
+    """Innovations y (runs, 3) and their covariances S (runs, 3, 3) that the update corrects with, the UKF's
+    (``unscented``) or the EKF's; P is checked first, as the update does. A NaN component of z gives NaN in y."""
+    y_out, S_out = np.empty_like(z), np.empty_like(P)
+    for i in range(x.shape[0]):
+        xi, Pi = _load(x, P, i)
+        Pi, _ = health(Pi)
+        zi = (z[i, 0], z[i, 1], z[i, 2])
+        y, S, _ = ukf_innovation(xi, Pi, zi, R, Wm, Wc, scale) if unscented else _kalman_innovation(xi, Pi, zi, R)
+        store(y_out, S_out, i, y, S)
+    return y_out, S_out
