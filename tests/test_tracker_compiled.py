@@ -97,10 +97,12 @@ def test_dropouts_outliers_and_the_gate_as_simulated(filt):
     assert StepStatus.MISSING in seen and (filt == "none" or StepStatus.REJECTED in seen)
 
 
+@pytest.mark.parametrize("container", [np.array, list, tuple], ids=["array", "list", "tuple"])
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("filt", FILTERS)
-def test_poses_with_some_components_missing_use_the_others(filt, controller, rng):
-    """NaN and infinite components, alone or together, from the first step on; equal to the objects' bits."""
+def test_poses_with_some_components_missing_use_the_others(filt, controller, container, rng):
+    """NaN and infinite components, alone or together, from the first step on; equal to the objects' bits
+    (a pose given as a list or tuple goes into the compiled cycle as three floats)."""
     sc = biotrack.load_scenario("line-noise", {"T": 1.0, "filter.type": filt, "controller.type": controller, **LIMITS})
     r = biotrack.simulate(sc, seed=2)
     tracker = biotrack.Tracker.from_scenario(sc)
@@ -110,7 +112,7 @@ def test_poses_with_some_components_missing_use_the_others(filt, controller, rng
         z = r.measurement[0, k].copy()
         gaps = rng.random(3) < 0.15
         z[gaps] = rng.choice([NAN, math.inf, -math.inf], size=gaps.sum())
-        _step_both(tracker, objects, r.time[k], z)
+        _step_both(tracker, objects, r.time[k], container(z.tolist()))
         statuses.add(tracker.status)
     assert {StepStatus.PARTIAL, StepStatus.USED} <= statuses
     assert tracker.estimate is not None and np.all(np.isfinite(tracker.estimate))

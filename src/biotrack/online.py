@@ -233,7 +233,11 @@ def _cycle(s, c, t, z0, z1, z2):
 
 @kernel(STEP_SIGNATURE(vec, vec, types.float64, vec))
 def step(s, c, t, z):
-    """``_cycle`` for a pose z given as a float64 vector."""
+    """``_cycle`` for a pose z given as a float64 vector.
+
+    The signatures of ``step`` and ``step_components`` are fixed: an argument numba cannot convert to
+    them is a TypeError (the ``Tracker`` then converts it, or refuses it), never a new compilation.
+    """
     if z.size != 3:
         return 0.0, 0.0, NOT_A_POSE if math.isfinite(t) else TIME_NOT_FINITE
     return _cycle(s, c, t, z[0], z[1], z[2])

@@ -5,7 +5,8 @@ previous command over the time since the previous call, update with z, then comm
 error to the reference at t. Fed the measurements of a simulated run, it gives that run's commands.
 
 For the components the compiled loop has (``online.supports``) a step is one call of the compiled
-cycle ``online.step``, the state held in a small array; other components go through their objects.
+cycle (``online.step``), the state held in a small array; other components go through their
+objects.
 """
 
 import math
@@ -56,8 +57,8 @@ class Tracker:
     """
 
     def __init__(self, reference, controller, filter=None, P0=None, dt=0.01, limits=None, seed=0):
-        self.dt = check_time_step(dt)
-        self.seed = seed
+        self._dt = check_time_step(dt)
+        self._seed = seed
         self._reference = reference
         self._controller = controller
         self._limits = limits if limits is not None else CommandLimits()
@@ -76,6 +77,8 @@ class Tracker:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed)
 
+    dt = property(lambda self: self._dt, doc="The nominal control period (s).")
+    seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
     reference = property(lambda self: self._reference, doc="The reference path.")
     controller = property(lambda self: self._controller, doc="The tracking controller.")
     filter = property(lambda self: self._filter, doc="The filter (``NoFilter``: the controller sees z).")
