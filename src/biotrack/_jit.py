@@ -66,6 +66,12 @@ then have no hidden exception paths, which lets numba drop the reference countin
 passed into a per-step kernel (atomic operations that would otherwise dominate a compiled step).
 """
 
+jit_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+"""``jit`` for the per-step kernels of the compiled loop: inlined into each caller as it is compiled, so
+that a step of the loop is one function that LLVM optimises whole (no calls, tuples kept in registers,
+common terms computed once). Each caller compiles it anew, so it is kept for kernels called a few times.
+"""
+
 
 vec = types.float64[::1]
 mat = types.float64[:, ::1]
@@ -136,3 +142,4 @@ def kernel(signature):
         return dispatcher
 
     return decorate
+

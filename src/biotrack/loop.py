@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from . import streaming
-from ._jit import jit
+from ._jit import jit, jit_inline
 from .control import Backstepping, Bioinspired, Controller, backstepping_law, bioinspired_law, soft_start
 from .control.limits import limit_command
 from .estimation import ExtendedKalmanFilter, NoFilter, UnscentedKalmanFilter, pose
@@ -64,7 +64,7 @@ def _scaled(L, d0, d1, d2):
     )
 
 
-@jit
+@jit_inline
 def _draw(g, L_Q, L_R):
     """One row of the run's stream: process noise lambda (3), then measurement noise mu (3), scaled."""
     d0, g = standard_normal(g)
@@ -81,7 +81,7 @@ def _add_noise(pose, noise):
     return pose[0] + noise[0], pose[1] + noise[1], wrap_scalar(pose[2] + noise[2])
 
 
-@jit
+@jit_inline
 def _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale):
     """The estimator's prediction with the command (v, w) over dt; returns (x, P, status)."""
     if kind == UKF:
@@ -91,7 +91,7 @@ def _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale):
     return x, P, 0
 
 
-@jit
+@jit_inline
 def _correct(kind, x, P, z, R, Wm, Wc, scale, gate):
     """The estimator's correction with a whole measured pose z (none: the controller sees z itself)."""
     if kind == UKF:
@@ -101,7 +101,7 @@ def _correct(kind, x, P, z, R, Wm, Wc, scale, gate):
     return z, P, USED
 
 
-@jit
+@jit_inline
 def _filter_step(kind, x, P, v, w, dt, z, Q, R, Wm, Wc, scale, gate):
     """The estimator's step after the plant moved with (v, w) and the sensor read z (3.14).
 
@@ -113,7 +113,7 @@ def _filter_step(kind, x, P, v, w, dt, z, Q, R, Wm, Wc, scale, gate):
     return x, P, predicted | updated
 
 
-@jit
+@jit_inline
 def _law(ctrl, gains, ref, x, v_ff, w_ff, v_s, dt):
     """The command (v, w) and the new v_s from the estimate x against the reference pose ref.
 

@@ -138,10 +138,15 @@ def _elapsed(s, c, t):
 
 @jit
 def _predicted(s, c, dt):
-    """The filter's prediction from the stored estimate with the last command; (x, P, status, code)."""
+    """The filter's prediction from the stored estimate with the last command; (x, P, status, code).
+
+    The stored P is checked first (the kernels take a healthy P): it may be the user's P0.
+    """
+    P, repaired = pose.health(_six(s, COV))
     x, P, status = loop._predict(
-        int(c[FILTER]), (s[X], s[X + 1], s[X + 2]), _six(s, COV), s[COMMAND], s[COMMAND + 1], dt, _six(c, Q6), _seven(c, WM), _seven(c, WC), c[SCALE]
+        int(c[FILTER]), (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], dt, _six(c, Q6), _seven(c, WM), _seven(c, WC), c[SCALE]
     )
+    status |= repaired
     code = 0
     if status & REPAIRED:
         code = RAISE_PREDICT if c[RAISE] else WARN_PREDICT

@@ -178,18 +178,33 @@ def next_double(g):
 
 @jit
 def standard_normal(g):
-    """numpy's ziggurat standard normal (random_standard_normal in numpy's distributions.c)."""
+    """numpy's ziggurat standard normal (random_standard_normal in numpy's distributions.c).
+
+    The common case (a point inside the ziggurat's rectangles, 99% of draws) is kept small so that
+    compiled loops inline it; the wedges and the tail are ``_normal_edge``'s.
+    """
+    r, g = next_uint64(g)
+    idx, rabs, x = _rectangle_point(r)
+    if rabs < KI[idx]:
+        return x, g
+    return _normal_edge(g, idx, rabs, x)
+
+
+@jit
+def _rectangle_point(r):
+    """The ziggurat's layer idx (8 bits), the 52 random bits rabs and the signed point x of a draw r."""
+    idx = r & _U(0xFF)
+    r >>= _U(8)
+    rabs = (r >> _ONE) & _U(0x000FFFFFFFFFFFFF)
+    x = np.float64(rabs) * WI[idx]
+    return idx, rabs, (-x if r & _ONE else x)
+
+
+@jit
+def _normal_edge(g, idx, rabs, x):
+    """The rest of ``standard_normal`` for a draw outside the rectangles: the tail beyond r (idx 0) or a
+    wedge, each accepted or rejected; a rejection starts a new draw."""
     while True:
-        r, g = next_uint64(g)
-        idx = r & _U(0xFF)
-        r >>= _U(8)
-        sign = r & _ONE
-        rabs = (r >> _ONE) & _U(0x000FFFFFFFFFFFFF)
-        x = np.float64(rabs) * WI[idx]
-        if sign:
-            x = -x
-        if rabs < KI[idx]:
-            return x, g
         if idx == 0:  # the tail beyond r
             while True:
                 u1, g = next_double(g)
@@ -198,10 +213,13 @@ def standard_normal(g):
                 yy = -math.log1p(-u2)
                 if yy + yy > xx * xx:
                     return (-(ZIGGURAT_NOR_R + xx) if (rabs >> _U(8)) & _ONE else ZIGGURAT_NOR_R + xx), g
-        else:
-            u, g = next_double(g)
-            if (FI[idx - 1] - FI[idx]) * u + FI[idx] < math.exp(-0.5 * x * x):
-                return x, g
+        u, g = next_double(g)
+        if (FI[idx - 1] - FI[idx]) * u + FI[idx] < math.exp(-0.5 * x * x):
+            return x, g
+        r, g = next_uint64(g)  # rejected: draw again
+        idx, rabs, x = _rectangle_point(r)
+        if rabs < KI[idx]:
+            return x, g
 
 
 @jit

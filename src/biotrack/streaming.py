@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit
+from ._jit import jit, jit_inline
 from .estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from .geometry import wrap_scalar
 
@@ -64,7 +64,7 @@ def begin(acc):
     acc[_PEAK_V] = acc[_PEAK_A] = acc[_PEAK_ALPHA] = -math.inf
 
 
-@jit
+@jit_inline
 def add_pose(acc, true, meas, est, ref, status, steady):
     """One time's poses (3-tuples: true, measured, estimated; the reference position) and filter status.
 
@@ -83,7 +83,7 @@ def add_pose(acc, true, meas, est, ref, status, steady):
             acc[slot] += 1.0
 
 
-@jit
+@jit_inline
 def add_command(acc, v, w, w_d, dt):
     """One step's command (v, w) and the reference's turn rate w_d; the robot is at rest before the first."""
     dv = (v - acc[_V_PREV]) / dt

@@ -6,7 +6,9 @@ A robot's estimate is a 3-tuple ``x``, its covariance a 6-tuple ``P = (p00, p01,
 tuples only, so the closed loop, the filter objects and the online tracker run the same code with no
 array made, passed or reference-counted per step. Each step returns a status as the general kernels
 do (``health``): the chi-square gate, and the repair of a covariance that lost its Cholesky factor
-(the repair itself, rare, is the general kernel's).
+(the repair itself, rare, is the general kernel's). The kernels take a healthy P (one with a
+Cholesky factor) and return one, so a filter checks its covariance once a step; a P from outside
+goes through ``health`` first (the batch functions below do that).
 
 The measurement is linear (h = identity), so the UKF's correction with sigma points drawn anew from
 the predicted (x, P) is exactly the Kalman correction: the points reproduce x and P, so z_hat = x,
@@ -19,7 +21,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from ..geometry import wrap_scalar
 from ..robot import euler_step, unicycle_step
 from .health import REJECTED, REPAIRED, USED, repair_covariance
@@ -57,7 +59,7 @@ def sigma_points(x, P, scale):
     )
 
 
-@jit
+@jit_inline
 def _mean(Y, Wm):
     """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on the circle."""
     r0, r1, r2 = Y[0]
@@ -86,14 +88,20 @@ def _positive_definite(P):
 
 
 @jit
+def _repaired(P):
+    """The general kernel's repair of P, a 6-tuple (the rare path of ``health``, kept out of line)."""
+    p00, p01, p02, p11, p12, p22 = P
+    A = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+    B = repair_covariance(A)
+    return (B[0, 0], B[0, 1], B[0, 2], B[1, 1], B[1, 2], B[2, 2])
+
+
+@jit
 def health(P):
     """(P, 0) when P has a Cholesky factor, else the repaired P and REPAIRED (``health.covariance_health``)."""
     if _positive_definite(P):
         return P, 0
-    p00, p01, p02, p11, p12, p22 = P
-    A = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-    B = repair_covariance(A)
-    return (B[0, 0], B[0, 1], B[0, 2], B[1, 1], B[1, 2], B[2, 2]), REPAIRED
+    return _repaired(P), REPAIRED
 
 
 @jit
@@ -108,7 +116,7 @@ def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
     return plus, minus
 
 
-@jit
+@jit_inline
 def ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
     """UKF prediction (2.33-2.41) through the Euler unicycle; returns the new (x, P, status).
 
@@ -116,7 +124,6 @@ def ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
     mean is their weighted (circular, for the heading) mean (2.40), the covariance Q plus the
     weighted outer products of the residuals (2.41).
     """
-    P, repaired_in = health(P)
     l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
     c, s = math.cos(x[2]), math.sin(x[2])
     y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt)
@@ -136,23 +143,22 @@ def ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
         c12 += Wc[i] * (d1 * d2)
         c22 += Wc[i] * (d2 * d2)
     P_new, repaired = health((c00, c01, c02, c11, c12, c22))
-    return m, P_new, repaired_in | repaired
+    return m, P_new, repaired
 
 
-@jit
+@jit_inline
 def ekf_predict(x, P, v, w, dt, Q):
     """EKF prediction (2.24-2.27) through the Euler unicycle: x = f(x), P = F P F^T + Q; and the status."""
-    P, repaired_in = health(P)
     p00, p01, p02, p11, p12, p22 = P
     a = -v * dt * math.sin(x[2])  # F = [[1, 0, a], [0, 1, b], [0, 0, 1]] (unicycle_jacobian)
     b = v * dt * math.cos(x[2])
     f0, f1, f2 = p00 + a * p02, p01 + a * p12, p02 + a * p22  # first row of F P
     g1, g2 = p11 + b * p12, p12 + b * p22  # second row of F P (from column 1)
     P_new, repaired = health((f0 + a * f2 + Q[0], f1 + b * f2 + Q[1], f2 + Q[2], g1 + b * g2 + Q[3], g2 + Q[4], p22 + Q[5]))
-    return unicycle_step(x[0], x[1], x[2], v, w, dt, False), P_new, repaired_in | repaired
+    return unicycle_step(x[0], x[1], x[2], v, w, dt, False), P_new, repaired
 
 
-@jit
+@jit_inline
 def _correct(x, P, y, S, C, gate):
     """x + K y and P - K S K^T with the gain K = C S^-1 (2.21-2.23, 2.46-2.48); the heading wrapped.
 
@@ -203,7 +209,7 @@ def _correct(x, P, y, S, C, gate):
     return x_new, P_new, USED | repaired
 
 
-@jit
+@jit_inline
 def _kalman_innovation(x, P, z, R):
     """The full-pose measurement's innovation (H = I, 2.28-2.30): y = z - x with the heading residual
     wrapped, S = P + R, and the cross-covariance P as a row-major 9-tuple; (y, S, C) as ``_correct`` takes them."""
@@ -243,7 +249,7 @@ def _sigma_innovation(x, P, z, R, Wm, Wc, scale):
     return y, (s00, s01, s02, s11, s12, s22), (c00, c01, c02, c10, c11, c12, c20, c21, c22)
 
 
-@jit
+@jit_inline
 def ukf_innovation(x, P, z, R, Wm, Wc, scale):
     """The (y, S, Pxz) the UKF corrects with: the Kalman form while the points' heading spread
     sqrt(scale P_thth) is below ``SHORTCUT_SPREAD``, the sigma-point form beyond it."""
@@ -252,26 +258,21 @@ def ukf_innovation(x, P, z, R, Wm, Wc, scale):
     return _sigma_innovation(x, P, z, R, Wm, Wc, scale)
 
 
-@jit
+@jit_inline
 def correct(x, P, z, R, gate):
     """Kalman correction with the full pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
 
-    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T;
-    P is checked on the way in as on the way out.
+    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T.
     """
-    P, repaired_in = health(P)
     y, S, C = _kalman_innovation(x, P, z, R)
-    x, P, status = _correct(x, P, y, S, C, gate)
-    return x, P, status | repaired_in
+    return _correct(x, P, y, S, C, gate)
 
 
-@jit
+@jit_inline
 def ukf_update(x, P, z, R, Wm, Wc, scale, gate):
     """UKF correction (2.42-2.48) with the full pose measured, from ``ukf_innovation``; returns (x, P, status)."""
-    P, repaired_in = health(P)
     y, S, C = ukf_innovation(x, P, z, R, Wm, Wc, scale)
-    x, P, status = _correct(x, P, y, S, C, gate)
-    return x, P, status | repaired_in
+    return _correct(x, P, y, S, C, gate)
 
 
 # ---- between tuples and arrays -----------------------------------------------------------------
@@ -290,8 +291,10 @@ def weights7(W):
 
 @jit
 def _load(x, P, i):
-    """Robot i of batches x (runs, 3) and P (runs, 3, 3) as kernel tuples (P's upper triangle)."""
-    return (x[i, 0], x[i, 1], x[i, 2]), (P[i, 0, 0], P[i, 0, 1], P[i, 0, 2], P[i, 1, 1], P[i, 1, 2], P[i, 2, 2])
+    """Robot i of batches x (runs, 3) and P (runs, 3, 3) as kernel tuples (P's upper triangle), P made
+    healthy for the kernels; and REPAIRED if it had to be."""
+    Pi, repaired = health((P[i, 0, 0], P[i, 0, 1], P[i, 0, 2], P[i, 1, 1], P[i, 1, 2], P[i, 2, 2]))
+    return (x[i, 0], x[i, 1], x[i, 2]), Pi, repaired
 
 
 @jit
@@ -311,8 +314,9 @@ def store(x_out, P_out, i, x, P):
 def ukf_predict_batch(x, P, u, dt, Q, Wm, Wc, scale):
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        xi, Pi = _load(x, P, i)
+        xi, Pi, repaired = _load(x, P, i)
         xi, Pi, status[i] = ukf_predict(xi, Pi, u[i, 0], u[i, 1], dt, Q, Wm, Wc, scale)
+        status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
 
@@ -321,8 +325,9 @@ def ukf_predict_batch(x, P, u, dt, Q, Wm, Wc, scale):
 def ukf_update_batch(x, P, z, R, Wm, Wc, scale, gate):
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        xi, Pi = _load(x, P, i)
+        xi, Pi, repaired = _load(x, P, i)
         xi, Pi, status[i] = ukf_update(xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, Wm, Wc, scale, gate)
+        status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
 
@@ -331,8 +336,9 @@ def ukf_update_batch(x, P, z, R, Wm, Wc, scale, gate):
 def ekf_predict_batch(x, P, u, dt, Q):
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        xi, Pi = _load(x, P, i)
+        xi, Pi, repaired = _load(x, P, i)
         xi, Pi, status[i] = ekf_predict(xi, Pi, u[i, 0], u[i, 1], dt, Q)
+        status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
 
@@ -341,8 +347,9 @@ def ekf_predict_batch(x, P, u, dt, Q):
 def correct_batch(x, P, z, R, gate):
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
-        xi, Pi = _load(x, P, i)
+        xi, Pi, repaired = _load(x, P, i)
         xi, Pi, status[i] = correct(xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, gate)
+        status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
 
@@ -353,8 +360,7 @@ def innovation_batch(x, P, z, R, Wm, Wc, scale, unscented):
     (``unscented``) or the EKF's; P is checked first, as the update does. A NaN component of z gives NaN in y."""
     y_out, S_out = np.empty_like(z), np.empty_like(P)
     for i in range(x.shape[0]):
-        xi, Pi = _load(x, P, i)
-        Pi, _ = health(Pi)
+        xi, Pi, _ = _load(x, P, i)
         zi = (z[i, 0], z[i, 1], z[i, 2])
         y, S, _ = ukf_innovation(xi, Pi, zi, R, Wm, Wc, scale) if unscented else _kalman_innovation(xi, Pi, zi, R)
         store(y_out, S_out, i, y, S)
