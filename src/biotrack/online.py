@@ -140,11 +140,14 @@ def _elapsed(s, c, t):
 def _predicted(s, c, dt):
     """The filter's prediction from the stored estimate with the last command; (x, P, status, code).
 
-    The stored P is checked first (the kernels take a healthy P): it may be the user's P0.
+    The stored P of a filter is checked first (the kernels take a healthy P): it may be the user's P0.
     """
-    P, repaired = pose.health(_six(s, COV))
+    kind = int(c[FILTER])
+    P, repaired = _six(s, COV), 0
+    if kind != loop.NO_FILTER:
+        P, repaired = pose.health(P)
     x, P, status = loop._predict(
-        int(c[FILTER]), (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], dt, _six(c, Q6), _seven(c, WM), _seven(c, WC), c[SCALE]
+        kind, (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], dt, _six(c, Q6), _seven(c, WM), _seven(c, WC), c[SCALE]
     )
     status |= repaired
     code = 0
