@@ -7,8 +7,10 @@ Each peer runs the same scenario (``circle-noise``: 1000 steps of 10 ms, Q = 1e-
 points with kappa = 1) and is timed end to end, noise drawing included, after a warm-up call (so
 compile time is left out); the table gives the median of the repeats. The slow peers run fewer
 runs (stated in the table) and are scaled per robot-step; every loop is linear in runs x steps.
-Also timed: one control cycle (UKF predict + update + controller) of biotrack's online ``Tracker``
-against the same cycle written with filterpy.
+A second table gives biotrack's cost per robot-step over runs, steps and threads (flat when the time
+is linear in runs x steps; the thread rows show what the second core adds). Also timed: one control
+cycle (UKF predict + update + controller) of biotrack's online ``Tracker`` against the same cycle
+written with filterpy.
 """
 
 import argparse
@@ -67,14 +69,26 @@ def _control(e_x, e_y, e_th, v_ff, w_ff, v_s, gains, dt):
 # ---- biotrack ------------------------------------------------------------------------------------
 
 
-def bench_biotrack(runs, repeats, threads=None):
-    sc = biotrack.load_scenario(SCENARIO)
+def bench_biotrack(runs, repeats, threads=None, T=None):
+    """Seconds per robot-step of ``simulate_metrics`` (the compiled loop), on ``threads`` threads (default: all)."""
+    sc = biotrack.load_scenario(SCENARIO, {} if T is None else {"T": T})
     if threads is not None:
         os.environ["BIOTRACK_THREADS"] = str(threads)
     try:
         return _median_time(lambda: biotrack.simulate_metrics(sc, runs=runs), repeats) / (runs * sc.steps)
     finally:
         os.environ.pop("BIOTRACK_THREADS", None)
+
+
+def scaling(runs, repeats):
+    """biotrack's cost per robot-step over runs x steps and threads: flat rows mean time linear in the work."""
+    T = biotrack.load_scenario(SCENARIO).T
+    rows = []
+    for threads in (1, None):
+        for r, t in ((runs // 8, T), (runs // 4, T), (runs // 2, T), (runs // 4, 2 * T), (runs // 4, 4 * T)):
+            steps = biotrack.load_scenario(SCENARIO, {"T": t}).steps
+            rows.append((threads or biotrack.loop.threads(), r, steps, bench_biotrack(r, repeats, threads, t)))
+    return rows
 
 
 # ---- filterpy, one robot at a time in Python -----------------------------------------------------
@@ -303,6 +317,7 @@ def main(argv=None):
     ap.add_argument("--numpy-runs", type=int, default=1000)
     ap.add_argument("--filterpy-runs", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-scaling", action="store_true", help="leave out the table of biotrack over runs, steps and threads")
     args = ap.parse_args(argv)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"{cpus}-core {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
@@ -318,7 +333,11 @@ def main(argv=None):
     print(f"\n{'closed loop':40s} {'runs':>6s} {'robot-steps/s':>14s} {'µs/robot-step':>14s} {'biotrack is':>12s}")
     for name, runs, per_step in rows:
         print(f"{name:40s} {runs:6d} {1 / per_step:14.3g} {per_step * 1e6:14.3g} {per_step / best:11.3g}x")
-    print(f"second thread: {rows[1][2] / best:.2f}x one thread's throughput")
+    print(f"second core: {rows[1][2] / best:.2f}x one thread's throughput")
+    if not args.no_scaling:
+        print(f"\n{'biotrack scaling: threads':26s} {'runs':>6s} {'steps':>6s} {'µs/robot-step':>14s}")
+        for threads, runs, steps, per_step in scaling(args.runs, max(1, args.repeats // 2)):
+            print(f"{threads:26d} {runs:6d} {steps:6d} {per_step * 1e6:14.3g}")
     tracker, filterpy = tracker_cycle_us(), filterpy_cycle_us()
     print(f"\n{'control cycle (predict + update + control)':44s} {'median µs':>10s}")
     print(f"{'biotrack Tracker.step(t, z)':44s} {tracker:10.3g}")
