@@ -12,6 +12,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import biotrack
 from biotrack.estimation import BadCovarianceError, CovarianceRepairWarning, StepStatus
@@ -309,3 +311,37 @@ def test_a_path_at_rest_is_refused():
     rest = FunctionReference(lambda t: np.zeros(np.shape(t) + (2,)), lambda t: np.zeros(np.shape(t) + (2,)), lambda t: np.zeros(np.shape(t) + (2,)))
     with pytest.raises(ValueError, match="speed must be > 0"):
         rest.sample(TIMES)
+
+
+_component = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([NAN, math.inf, -math.inf, 1.7e308, -1.7e308, 0.0]))
+
+
+@given(
+    filt=st.sampled_from(FILTERS),
+    controller=st.sampled_from(CONTROLLERS),
+    limited=st.booleans(),
+    steps=st.lists(st.tuples(st.one_of(st.floats(-0.01, 0.5), st.sampled_from([0.0, 1e-12, 1e6])), st.tuples(_component, _component, _component)), min_size=1, max_size=12),
+)
+def test_any_sequence_of_inputs_gives_the_objects_results_or_errors(filt, controller, limited, steps):
+    """Random times (some not moving forward) and poses (NaN, inf, huge or ordinary components): the
+    compiled cycle returns, stops, warns and refuses exactly as the objects do."""
+    sc = biotrack.load_scenario("circle-noise", {"filter.type": filt, "controller.type": controller, **(LIMITS if limited else {})})
+    tracker = _COMPILED.setdefault((filt, controller, limited), biotrack.Tracker.from_scenario(sc))
+    tracker.reset()
+    objects = _objects_twin(tracker)
+    t = 0.0
+    for dt, z in steps:
+        t += dt
+        errors = []
+        for tr in (tracker, objects):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", CovarianceRepairWarning)
+                    errors.append(tr.step(t, z))
+            except ValueError as e:
+                errors.append(str(e))
+        assert errors[0] == errors[1]
+        _assert_same_state(tracker, objects)
+
+
+_COMPILED = {}

@@ -117,14 +117,16 @@ def _filter_step(kind, x, P, v, w, dt, z, Q, R, Wm, Wc, scale, gate):
 def _law(ctrl, gains, ref, x, v_ff, w_ff, v_s, dt):
     """The command (v, w) and the new v_s from the estimate x against the reference pose ref.
 
-    The body-frame error (2.55), its position part held to +-``MAX_POSITION_ERROR`` (as
-    ``Controller.command``), into the law; ``gains`` = (C1, C2, C3, A, B, D), v_s the shunting
-    neuron's state (kept as it is by backstepping).
+    The body-frame error (2.55), its position part held to +-``MAX_POSITION_ERROR`` and its heading
+    wrapped (as ``Controller.command``: a no-op but for headings so large that one wrap leaves them
+    out of range), into the law; ``gains`` = (C1, C2, C3, A, B, D), v_s the shunting neuron's state
+    (kept as it is by backstepping).
     """
     C1, C2, C3, A, B, D = gains
     e_X, e_Y, e_theta = body_error(ref[0], ref[1], ref[2], x[0], x[1], x[2])
     e_X = min(max(e_X, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
     e_Y = min(max(e_Y, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
+    e_theta = wrap_scalar(e_theta)
     if ctrl == BACKSTEPPING:
         v, w = backstepping_law(e_X, e_Y, e_theta, v_ff, w_ff, C1, C2, C3)
         return v, w, v_s
