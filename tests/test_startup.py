@@ -102,3 +102,24 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
     third = _child(code, **env)
     assert third["value"] == 4.0 and third["hits"] == 0
     assert len(list((tmp_path / "cache").glob("kernels-*"))) == 2  # one folder per state of the sources
+
+
+def test_the_folders_of_old_source_states_are_removed_in_time(tmp_path):
+    """Beyond the ``KEEP_CACHES`` most recently used, folders unused for a day go; the current one stays and
+    is marked as used; folders of other states used recently, and anything not a kernel folder, stay."""
+    now = __import__("time").time()
+    recent = [tmp_path / f"kernels-{i:016x}" for i in range(3)]
+    old = [tmp_path / f"kernels-{i:016x}" for i in range(3, 8)]
+    for age, folder in [(3600.0, f) for f in recent] + [(2 * 86400.0 + 60 * i, f) for i, f in enumerate(old)]:
+        (folder / "biotrack").mkdir(parents=True)
+        os.utime(folder, (now - age, now - age))
+    for name in ("other", "kernels-of-another-tool"):
+        (tmp_path / name).mkdir()
+        os.utime(tmp_path / name, (now - 10 * 86400, now - 10 * 86400))
+    current = _child("import json, biotrack; from biotrack._jit import _SourceDigestLocator as L; print(json.dumps(str(L.root)))",
+                     NUMBA_CACHE_DIR=str(tmp_path))
+    left = sorted(p.name for p in tmp_path.iterdir())
+    # the 3 recent and the newest old one make KEEP_CACHES = 4; the other 4 old ones went
+    assert _jit.KEEP_CACHES == 4
+    assert left == sorted([Path(current).name, "other", "kernels-of-another-tool"] + [f.name for f in recent] + [old[0].name])
+    assert now - Path(current).stat().st_mtime < 600

@@ -12,6 +12,8 @@ pays only for the kernels it uses. The cache is kept per state of the package's 
 
 import hashlib
 import os
+import shutil
+import time
 from pathlib import Path
 
 import numba
@@ -32,16 +34,52 @@ def _source_digest():
     return h.hexdigest()[:16]
 
 
+KEEP_CACHES = 4
+"""Folders of other states of the sources kept beside the current one, however old (the most recently used)."""
+STALE_AFTER = 24 * 3600.0
+"""Seconds unused after which a folder beyond those is removed."""
+
+
+def _prune_caches(parent, current):
+    """Mark ``current`` as used now and remove the kernel folders of old source states.
+
+    Each change of the sources (a new version, or an edit while developing) starts a folder of its
+    own; without this they would pile up. A folder is removed only when ``KEEP_CACHES`` more recently
+    used ones exist beside the current one and it has not been used for ``STALE_AFTER`` seconds, so
+    processes running other checkouts at the same time keep theirs.
+    """
+    try:
+        if current.is_dir():
+            os.utime(current)
+        others = [p for p in parent.glob("kernels-" + "[0-9a-f]" * 16) if p != current and p.is_dir()]
+        others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+        now = time.time()
+        for old in others[KEEP_CACHES:]:
+            if now - old.stat().st_mtime > STALE_AFTER:
+                shutil.rmtree(old, ignore_errors=True)
+    except OSError:  # a folder we cannot read or change is left as it is
+        pass
+
+
 class _SourceDigestLocator(caching.UserProvidedCacheLocator):
     """Keeps biotrack's compiled kernels in a folder named by the digest of all its sources.
 
     numba checks a cached kernel only against its own file, so a kernel would keep running stale code
     after a kernel it calls, in another file, changed; under this locator any change of the sources
-    starts a fresh cache. The folder is under NUMBA_CACHE_DIR, or the user's cache directory.
+    starts a fresh cache. The folder is under NUMBA_CACHE_DIR, or the user's cache directory; those of
+    old source states are removed in time (``_prune_caches``).
     """
 
-    root = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "biotrack")
-    root = root / f"kernels-{_source_digest()}"
+    parent = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "biotrack")
+    root = parent / f"kernels-{_source_digest()}"
+    _pruned = False
+
+    def ensure_cache_path(self):
+        cls = type(self)
+        if not cls._pruned:  # once a process, before the first kernel's folder is made
+            cls._pruned = True
+            _prune_caches(cls.parent, cls.root)
+        super().ensure_cache_path()
 
     def __init__(self, py_func, py_file):
         self._py_file = py_file
