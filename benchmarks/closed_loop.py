@@ -162,20 +162,29 @@ def filterpy_cycle_us(repeats=2000):
     return statistics.median(times) * 1e6
 
 
-def tracker_cycle_us(repeats=2000):
-    """One ``Tracker.step(t, z)`` of biotrack's online API (input checks, UKF, reference, controller)."""
+def tracker_cycle_us(repeats=2000, pose="array", block=10):
+    """One ``Tracker.step(t, z)`` of biotrack's online API (input checks, UKF, reference, controller).
+
+    The measurements of a simulated run are fed in order (the tracker reset at the end of the run);
+    ``pose`` is how z comes: "array" (a float64 vector, a row of the run's measurements) or "tuple"
+    (three floats, as a driver's message gives them). Steps are timed in blocks of ``block`` so that
+    the clock's own cost stays out of the per-step median.
+    """
     sc = biotrack.load_scenario(SCENARIO)
     r = biotrack.simulate(sc)
+    z = r.measurement[0, : sc.steps]
+    steps = list(zip(r.time[: sc.steps], z if pose == "array" else [tuple(row) for row in z.tolist()]))
     tracker = biotrack.Tracker.from_scenario(sc)
     times = []
-    for k in range(repeats):
-        i = k % sc.steps
-        if i == 0:
-            tracker.reset()
-        t0 = time.perf_counter()
-        tracker.step(r.time[i], r.measurement[0, i])
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times[50:]) * 1e6
+    while len(times) < repeats // block + 5:
+        tracker.reset()
+        for lo in range(0, sc.steps - block + 1, block):
+            chunk = steps[lo : lo + block]
+            t0 = time.perf_counter()
+            for t, zk in chunk:
+                tracker.step(t, zk)
+            times.append((time.perf_counter() - t0) / block)
+    return statistics.median(times[5:]) * 1e6  # the first blocks: warm-up
 
 
 # ---- plain numpy, vectorised over runs -------------------------------------------------------------
@@ -338,9 +347,10 @@ def main(argv=None):
         print(f"\n{'biotrack scaling: threads':26s} {'runs':>6s} {'steps':>6s} {'µs/robot-step':>14s}")
         for threads, runs, steps, per_step in scaling(args.runs, max(1, args.repeats // 2)):
             print(f"{threads:26d} {runs:6d} {steps:6d} {per_step * 1e6:14.3g}")
-    tracker, filterpy = tracker_cycle_us(), filterpy_cycle_us()
+    tracker, tracker_tuple, filterpy = tracker_cycle_us(), tracker_cycle_us(pose="tuple"), filterpy_cycle_us()
     print(f"\n{'control cycle (predict + update + control)':44s} {'median µs':>10s}")
     print(f"{'biotrack Tracker.step(t, z)':44s} {tracker:10.3g}")
+    print(f"{'biotrack Tracker.step(t, z), z a tuple':44s} {tracker_tuple:10.3g}")
     print(f"{'filterpy UKF + the law in Python':44s} {filterpy:10.3g}   (Tracker is {filterpy / tracker:.3g}x faster)")
 
 
