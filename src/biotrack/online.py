@@ -239,7 +239,11 @@ def _cycle(s, c, t, z0, z1, z2):
     return _command(s, c, t, elapsed, x, P, status, code)
 
 
-@kernel(STEP_SIGNATURE(vec, vec, types.float64, vec))
+POSE_VECTOR = types.Array(types.float64, 1, "A", readonly=True)
+"""z for ``step``: any float64 vector, contiguous or not, writeable or not (numba converts each to this)."""
+
+
+@kernel(STEP_SIGNATURE(vec, vec, types.float64, POSE_VECTOR))
 def step(s, c, t, z):
     """``_cycle`` for a pose z given as a float64 vector.
 

@@ -24,6 +24,9 @@ from .scenario import Scenario, load_scenario
 from .validation import check_time_step
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _time(t):
     try:
         t = float(t)
@@ -148,6 +151,8 @@ class Tracker:
         kind = type(z)
         try:  # the two entry points take t and the pose as floats, converted by numba: no Python copies
             if kind is np.ndarray:
+                if z.dtype is not _FLOAT64:  # float32, integers, ...: the kernel takes float64
+                    z = _pose(z)
                 v, w, code = online.step(self._s, self._constants, t, z)
             elif (kind is list or kind is tuple) and len(z) == 3:
                 v, w, code = online.step_components(self._s, self._constants, t, *z)
