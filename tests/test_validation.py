@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import biotrack
 from biotrack.estimation import UnscentedKalmanFilter, check_covariance
@@ -95,3 +96,31 @@ def test_the_cli_prints_the_message_and_exits_non_zero_without_a_traceback():
         out = _cli(*args)
         assert out.returncode == 2
         assert out.stderr.startswith("error: scenario") and "Traceback" not in out.stderr
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    entries=st.lists(st.floats(-1.0, 1.0), min_size=9, max_size=9),
+    shift=st.floats(-0.5, 2.0),
+    exponent=st.integers(-30, 30),
+)
+def test_a_covariance_verdict_does_not_depend_on_its_units(entries, shift, exponent):
+    """The same matrix in other units (scaled by 10^k) is accepted or refused alike, definite or not."""
+    A = np.array(entries).reshape(3, 3)
+    M = A @ A.T + shift * np.eye(3) - np.eye(3)  # definite, singular-ish or indefinite
+    def verdict(matrix, allow_singular):
+        try:
+            check_covariance("R", matrix, 3, allow_singular=allow_singular)
+            return True
+        except ValueError:
+            return False
+    for allow_singular in (True, False):
+        assert verdict(M, allow_singular) == verdict(M * 10.0**exponent, allow_singular)
+
+
+def test_a_precise_sensor_is_accepted():
+    """R = 1e-12 (a micrometre of noise) is a definite covariance, not a singular one."""
+    np.testing.assert_array_equal(check_covariance("filter.R", 1e-12, 3, allow_singular=False), 1e-12 * np.eye(3))
+    UnscentedKalmanFilter(Q=1e-14, R=1e-12)
+    with pytest.raises(ValueError, match=r"filter\.R must be positive definite"):
+        check_covariance("filter.R", np.diag([1e-12, 0.0, 1e-12]), 3, allow_singular=False)

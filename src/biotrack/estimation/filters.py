@@ -261,11 +261,11 @@ def check_covariance(name, value, size, allow_singular=True):
         raise ValueError(f"{name} must have entries of at most {MAX_VARIANCE:.0e} (a standard deviation of 1e50), got {np.abs(arr).max():.3g}")
     if np.any(np.diag(arr) < 0):
         raise ValueError(f"{name} is a covariance (variances on the diagonal) and must not be negative")
-    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-15):
-        raise ValueError(f"{name} must be symmetric")
     largest = np.abs(arr).max()
+    if np.abs(arr - arr.T).max() > 1e-12 * largest:
+        raise ValueError(f"{name} must be symmetric")
     smallest = np.linalg.eigvalsh(arr / largest).min() * largest if largest > 0 else 0.0  # scaled: no overflow near 1e308
-    tol = 1e-12 * max(1.0, largest)
+    tol = 1e-12 * largest  # relative: a verdict that does not depend on the units (R = 1e-12 I is definite)
     if smallest < -tol or (not allow_singular and smallest <= tol):
         rule = "positive semi-definite" if allow_singular else "positive definite"
         raise ValueError(f"{name} must be {rule} (smallest eigenvalue {smallest:.3g})")
