@@ -1,5 +1,6 @@
 """The compiled loop against the general kernels and the Python loop; streaming metrics against histories."""
 
+import dataclasses
 import tracemalloc
 
 import numpy as np
@@ -191,9 +192,33 @@ def test_threads_do_not_change_a_single_bit(monkeypatch):
 
 
 def test_components_the_loop_lacks_run_through_the_python_loop():
-    sc = biotrack.load_scenario("line-noise", {"T": 1.0, "controller.type": "sliding_mode"})
+    sc = biotrack.load_scenario("line-noise", {"T": 1.0, "faults.dropout_probability": 0.1})
     assert not loop.supports(sc, sc.controller.build(), sc.filter.build(sc.noise))
     r = biotrack.simulate(sc, runs=2)
     m = biotrack.simulate_metrics(sc, runs=2, chunk=1)
     for key, values in r.metrics().per_run.items():
         np.testing.assert_array_equal(m.per_run[key], values, err_msg=key)
+
+
+@pytest.mark.parametrize(
+    "controller",
+    [
+        {"controller.type": "sliding_mode", "controller.switching": "sign"},
+        {"controller.type": "sliding_mode", "controller.switching": "saturation", "limits.dv_max": 3.0},
+        {"controller.type": "feedback_linearization", "controller.soft_start_tau": 0.5},
+    ],
+)
+@pytest.mark.parametrize("filter_type", ["ukf", "ekf", "none"])
+def test_the_other_laws_run_compiled_as_they_run_through_the_python_loop(controller, filter_type):
+    """Sliding mode and feedback linearisation in the compiled loop give the Python loop's numbers, which
+    a subclass of the controller (a type the compiled loop does not know) runs through."""
+    sc = biotrack.load_scenario("circle-noise", {"T": 2.0, "filter.type": filter_type, **controller})
+    ctrl = sc.controller.build()
+    twin = type("Twin", (type(ctrl),), {})(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl)})
+    assert loop.supports(sc, ctrl, sc.filter.build(sc.noise)) and not loop.supports(sc, twin, sc.filter.build(sc.noise))
+    compiled, python = biotrack.simulate(sc, runs=3), biotrack.simulate(sc, runs=3, controller=twin)
+    for f in ("true_pose", "measurement", "estimate", "covariance", "v", "w"):
+        np.testing.assert_allclose(getattr(compiled, f), getattr(python, f), rtol=0, atol=1e-12, err_msg=f)
+    m = biotrack.simulate_metrics(sc, runs=3)
+    for key, values in python.metrics().per_run.items():
+        np.testing.assert_allclose(m.per_run[key], values, rtol=1e-12, atol=1e-12, err_msg=key)

@@ -22,7 +22,7 @@ from biotrack.references import Circle, Ellipse, FigureEight, FunctionReference,
 NAN = math.nan
 LIMITS = {"limits.v_max": 1.2, "limits.w_max": 1.5, "limits.dv_max": 2.0, "limits.dw_max": 8.0}
 FILTERS = ["ukf", "ekf", "none"]
-CONTROLLERS = ["bioinspired", "backstepping"]
+CONTROLLERS = ["bioinspired", "backstepping", "sliding_mode", "feedback_linearization"]
 
 
 def _objects_twin(tracker):
@@ -237,7 +237,7 @@ def test_every_built_in_path_runs_compiled_and_as_the_objects(reference, filt):
 def test_other_components_go_through_the_objects():
     sc = biotrack.load_scenario("circle-noise")
     assert biotrack.Tracker.from_scenario(sc).compiled
-    for overrides in ({"filter.type": "particle", "filter.particles": 16}, {"filter.type": "srukf"}, {"controller.type": "sliding_mode"}):
+    for overrides in ({"filter.type": "particle", "filter.particles": 16}, {"filter.type": "srukf"}, {"controller.type": "mpc"}):
         assert not biotrack.Tracker.from_scenario(biotrack.load_scenario("circle-noise", overrides)).compiled
     circle = Circle()
     path = FunctionReference(lambda t: circle.derivatives(t)[0], lambda t: circle.derivatives(t)[1], lambda t: circle.derivatives(t)[2])

@@ -1,11 +1,12 @@
 """The closed loop of Fig. 3.1 compiled whole: runs split over threads, every step inside numba.
 
-For the built-in components (backstepping or bioinspired control; no filter, the EKF or the UKF on the
-thesis's pose model; Euler or exact-arc plant) a run is one call of ``_run``: the per-robot kernels of
-``robot``, ``control`` and ``estimation.pose`` (tuple maths, nothing allocated per step), the noise drawn step by step from the run's own
-numpy-equal stream (``rng``), the metrics accumulated as the run goes (``streaming``), and the histories
-written only when asked for. Runs are independent, so a run gives the same numbers alone, in any
-batch and on any number of threads. ``sim.simulate`` uses this loop whenever ``supports`` says so.
+For the built-in components (backstepping, bioinspired, sliding-mode or feedback-linearising control;
+no filter, the EKF or the UKF on the thesis's pose model; Euler or exact-arc plant) a run is one call
+of ``_run``: the per-robot kernels of ``robot``, ``control`` and ``estimation.pose`` (tuple maths,
+nothing allocated per step), the noise drawn step by step from the run's own numpy-equal stream
+(``rng``), the metrics accumulated as the run goes (``streaming``), and the histories written only
+when asked for. Runs are independent, so a run gives the same numbers alone, in any batch and on any
+number of threads. ``sim.simulate`` uses this loop whenever ``supports`` says so.
 """
 
 import math
@@ -17,7 +18,18 @@ import numpy as np
 
 from . import streaming
 from ._jit import jit, jit_inline
-from .control import Backstepping, Bioinspired, Controller, backstepping_law, bioinspired_law, soft_start
+from .control import (
+    Backstepping,
+    Bioinspired,
+    Controller,
+    FeedbackLinearization,
+    SlidingMode,
+    backstepping_law,
+    bioinspired_law,
+    feedback_linearization_law,
+    sliding_mode_law,
+    soft_start,
+)
 from .control.limits import limit_command
 from .estimation import ExtendedKalmanFilter, NoFilter, UnscentedKalmanFilter, pose
 from .estimation.health import USED
@@ -28,18 +40,34 @@ from .robot import body_error, unicycle_step
 
 NO_FILTER, UKF, EKF = 0, 1, 2
 MAX_POSITION_ERROR = Controller.max_position_error
-BACKSTEPPING, BIOINSPIRED = 0, 1
+BACKSTEPPING, BIOINSPIRED, SLIDING_MODE, FEEDBACK_LINEARIZATION = 0, 1, 2, 3
+
+
+def law(controller):
+    """(code, six parameters) of a controller whose law the compiled loop has, as ``_law`` takes them;
+    None for any other (a subclass included: its ``command`` may differ)."""
+    kind = type(controller)
+    if kind in (Backstepping, Bioinspired):
+        code = BIOINSPIRED if kind is Bioinspired else BACKSTEPPING
+        return code, tuple(float(getattr(controller, g, 0.0)) for g in ("C1", "C2", "C3", "A", "B", "D"))
+    if kind is SlidingMode:
+        c = controller
+        return SLIDING_MODE, (float(c.K_X), float(c.K_theta), float(c.eta_X), float(c.eta_theta), float(c.c_Y), float(c.layer))
+    if kind is FeedbackLinearization:
+        return FEEDBACK_LINEARIZATION, (float(controller.lookahead), float(controller.point_gain), 0.0, 0.0, 0.0, 0.0)
+    return None
 
 
 def supports(sc, controller, filt):
     """True when the compiled loop has the scenario's components built in.
 
-    It has backstepping and bioinspired control, no filter or the EKF or UKF on the thesis's model
+    It has backstepping, bioinspired, sliding-mode and feedback-linearising control (``law``), no
+    filter or the EKF or UKF on the thesis's model
     (with the gate and the covariance repair), command limits, and the nominal plant; sensor faults,
     disturbances, other controllers or models, and ``on_bad_covariance = "raise"`` go through the
     Python loop.
     """
-    if type(controller) not in (Backstepping, Bioinspired) or sc.faults.active or not sc.plant.disturbance.is_default:
+    if law(controller) is None or sc.faults.active or not sc.plant.disturbance.is_default:
         return False
     if type(filt) is NoFilter:
         return True
@@ -119,18 +147,24 @@ def _law(ctrl, gains, ref, x, v_ff, w_ff, v_s, dt):
 
     The body-frame error (2.55), its position part held to +-``MAX_POSITION_ERROR`` and its heading
     wrapped (as ``Controller.command``: a no-op but for headings so large that one wrap leaves them
-    out of range), into the law; ``gains`` = (C1, C2, C3, A, B, D), v_s the shunting neuron's state
-    (kept as it is by backstepping).
+    out of range), into the law ``ctrl`` with its six ``gains`` (``law``); v_s is the shunting
+    neuron's state (kept as it is by the other laws).
     """
-    C1, C2, C3, A, B, D = gains
     e_X, e_Y, e_theta = body_error(ref[0], ref[1], ref[2], x[0], x[1], x[2])
     e_X = min(max(e_X, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
     e_Y = min(max(e_Y, -MAX_POSITION_ERROR), MAX_POSITION_ERROR)
     e_theta = wrap_scalar(e_theta)
+    if ctrl == BIOINSPIRED:
+        C1, C2, C3, A, B, D = gains
+        return bioinspired_law(e_X, e_Y, e_theta, v_ff, w_ff, v_s, C2, C3, A, B, D, dt)
     if ctrl == BACKSTEPPING:
-        v, w = backstepping_law(e_X, e_Y, e_theta, v_ff, w_ff, C1, C2, C3)
-        return v, w, v_s
-    return bioinspired_law(e_X, e_Y, e_theta, v_ff, w_ff, v_s, C2, C3, A, B, D, dt)
+        v, w = backstepping_law(e_X, e_Y, e_theta, v_ff, w_ff, gains[0], gains[1], gains[2])
+    elif ctrl == SLIDING_MODE:
+        K_X, K_theta, eta_X, eta_theta, c_Y, layer = gains
+        v, w = sliding_mode_law(e_X, e_Y, e_theta, v_ff, w_ff, K_X, K_theta, eta_X, eta_theta, c_Y, layer)
+    else:
+        v, w = feedback_linearization_law(e_X, e_Y, e_theta, v_ff, w_ff, gains[0], gains[1])
+    return v, w, v_s
 
 
 @jit
@@ -245,8 +279,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record):
     n, steps, dt = run_ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     ramp = _soft_start_series(time, float(controller.soft_start_tau))
-    ctrl = BIOINSPIRED if isinstance(controller, Bioinspired) else BACKSTEPPING
-    gains = tuple(float(getattr(controller, g, 0.0)) for g in ("C1", "C2", "C3", "A", "B", "D"))
+    ctrl, gains = law(controller)
     kind = {NoFilter: NO_FILTER, UnscentedKalmanFilter: UKF, ExtendedKalmanFilter: EKF}[type(filt)]
     Wm, Wc, scale = filt._pose_weights if kind == UKF else ((0.0,) * 7, (0.0,) * 7, 1.0)
     Q = pose.sym6(filt.Q) if kind != NO_FILTER else (0.0,) * 6

@@ -1,7 +1,8 @@
 """The online control cycle compiled: one ``Tracker.step`` is one call of ``step`` (or ``step_components``).
 
-For the components the compiled closed loop has (``loop``): backstepping or bioinspired control, no
-filter or the EKF or UKF on the thesis's pose model, command limits, and a built-in reference path,
+For the components the compiled closed loop has (``loop``): backstepping, bioinspired, sliding-mode
+or feedback-linearising control, no filter or the EKF or UKF on the thesis's pose model, command
+limits, and a built-in reference path,
 a step runs the same kernels as ``loop._run``: the filter's two halves (``loop._predict``,
 ``loop._correct``), the reference at t (``references.reference_at``), the soft start and the law
 (``loop._law``), and ``limit_command``. The tracker's state lives in one small float64 array that
@@ -21,7 +22,7 @@ from numba import types
 
 from . import loop
 from ._jit import jit, kernel, vec
-from .control import Backstepping, Bioinspired, limit_command, soft_start
+from .control import limit_command, soft_start
 from .estimation import ExtendedKalmanFilter, NoFilter, UnscentedKalmanFilter, pose
 from .estimation.filters import ekf_update, hold_unmeasured, ukf_update
 from .estimation.health import MISSING, REPAIRED, USED
@@ -43,7 +44,7 @@ STATE_SIZE = 17
 # ---- the constants array -----------------------------------------------------------------------------
 FILTER, CONTROLLER, PATH_KIND, LIMITED, RAISE = 0, 1, 2, 3, 4  # codes (as floats)
 DT, TAU, SCALE, GATE = 5, 6, 7, 8  # nominal period, soft start, sigma-point scale, gate for 3 components
-GAINS = 9  # C1, C2, C3, A, B, D (6)
+GAINS = 9  # the law's six parameters (``loop.law``)
 BOUNDS = 15  # v_max, w_max, dv_max, dw_max (4)
 Q6, R6, P0_6 = 21, 27, 33  # upper triangles (6 each)
 WM, WC = 39, 46  # sigma-point weights (7 each)
@@ -61,7 +62,7 @@ STEP_SIGNATURE = types.Tuple((types.float64, types.float64, types.int64))
 
 def supports(reference, controller, filt):
     """True when ``step`` has the tracker's components built in (else ``Tracker`` uses the objects)."""
-    if reference.kernel_params is None or type(controller) not in (Backstepping, Bioinspired):
+    if reference.kernel_params is None or loop.law(controller) is None:
         return False
     if type(filt) is NoFilter:
         return True
@@ -76,10 +77,9 @@ def constants(reference, controller, filt, P0, dt, limits):
     kind = {NoFilter: loop.NO_FILTER, UnscentedKalmanFilter: loop.UKF, ExtendedKalmanFilter: loop.EKF}[type(filt)]
     path_kind, path = reference.kernel_params
     c[FILTER], c[PATH_KIND], c[PATH : PATH + 6] = kind, path_kind, path
-    c[CONTROLLER] = loop.BIOINSPIRED if type(controller) is Bioinspired else loop.BACKSTEPPING
+    c[CONTROLLER], c[GAINS : GAINS + 6] = loop.law(controller)
     c[LIMITED], c[BOUNDS : BOUNDS + 4] = limits.active, limits.bounds
     c[DT], c[TAU] = dt, controller.soft_start_tau
-    c[GAINS : GAINS + 6] = [getattr(controller, g, 0.0) for g in ("C1", "C2", "C3", "A", "B", "D")]
     c[P0_6 : P0_6 + 6] = pose.sym6(P0)
     c[SCALE] = 1.0
     if kind != loop.NO_FILTER:
