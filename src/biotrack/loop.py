@@ -51,8 +51,8 @@ def law(controller):
         code = BIOINSPIRED if kind is Bioinspired else BACKSTEPPING
         return code, tuple(float(getattr(controller, g, 0.0)) for g in ("C1", "C2", "C3", "A", "B", "D"))
     if kind is SlidingMode:
-        c = controller
-        return SLIDING_MODE, (float(c.K_X), float(c.K_theta), float(c.eta_X), float(c.eta_theta), float(c.c_Y), float(c.layer))
+        names = ("K_X", "K_theta", "eta_X", "eta_theta", "c_Y", "layer")  # layer: 0 for sign switching
+        return SLIDING_MODE, tuple(float(getattr(controller, g)) for g in names)
     if kind is FeedbackLinearization:
         return FEEDBACK_LINEARIZATION, (float(controller.lookahead), float(controller.point_gain), 0.0, 0.0, 0.0, 0.0)
     return None
@@ -62,10 +62,9 @@ def supports(sc, controller, filt):
     """True when the compiled loop has the scenario's components built in.
 
     It has backstepping, bioinspired, sliding-mode and feedback-linearising control (``law``), no
-    filter or the EKF or UKF on the thesis's model
-    (with the gate and the covariance repair), command limits, and the nominal plant; sensor faults,
-    disturbances, other controllers or models, and ``on_bad_covariance = "raise"`` go through the
-    Python loop.
+    filter or the EKF or UKF on the thesis's model (with the gate and the covariance repair), command
+    limits, and the nominal plant; sensor faults, disturbances, other controllers or models, and
+    ``on_bad_covariance = "raise"`` go through the Python loop.
     """
     if law(controller) is None or sc.faults.active or not sc.plant.disturbance.is_default:
         return False

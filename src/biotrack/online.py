@@ -2,12 +2,11 @@
 
 For the components the compiled closed loop has (``loop``): backstepping, bioinspired, sliding-mode
 or feedback-linearising control, no filter or the EKF or UKF on the thesis's pose model, command
-limits, and a built-in reference path,
-a step runs the same kernels as ``loop._run``: the filter's two halves (``loop._predict``,
-``loop._correct``), the reference at t (``references.reference_at``), the soft start and the law
-(``loop._law``), and ``limit_command``. The tracker's state lives in one small float64 array that
-the kernel updates in place, its constants in another, built once (``constants``); nothing is
-allocated on the way for a whole measured pose. A pose with some components not finite is corrected
+limits, and a built-in reference path, a step runs the same kernels as ``loop._run``: the filter's
+two halves (``loop._predict``, ``loop._correct``), the reference at t (``references.reference_at``),
+the soft start and the law (``loop._law``), and ``limit_command``. The tracker's state lives in one
+small float64 array that the kernel updates in place, its constants in another, built once
+(``constants``); nothing is allocated on the way for a whole measured pose. A pose with some components not finite is corrected
 from the others by the general kernels of ``estimation.filters`` (as the filter objects do).
 
 The kernels report what Python must do through an integer code: 0 when all is done, else the bits
