@@ -180,7 +180,7 @@ def next_double(g):
 def standard_normal(g):
     """numpy's ziggurat standard normal (random_standard_normal in numpy's distributions.c).
 
-    The common case (a point inside the ziggurat's rectangles, 99% of draws) is kept small so that
+    The common case (a point inside the ziggurat's rectangles, 98.5% of draws) is kept small so that
     compiled loops inline it; the wedges and the tail are ``_normal_edge``'s.
     """
     r, g = next_uint64(g)
