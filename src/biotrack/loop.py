@@ -32,13 +32,13 @@ from .control import (
 )
 from .control.limits import limit_command
 from .estimation import ExtendedKalmanFilter, NoFilter, UnscentedKalmanFilter, pose
+from .estimation.pose import EKF, NO_FILTER, UKF
 from .estimation.health import USED
 from .geometry import wrap_scalar
 from .noise import covariance_sqrt
 from .rng import run_state, seed_words, standard_normal
 from .robot import body_error, unicycle_step
 
-NO_FILTER, UKF, EKF = 0, 1, 2
 MAX_POSITION_ERROR = Controller.max_position_error
 BACKSTEPPING, BIOINSPIRED, SLIDING_MODE, FEEDBACK_LINEARIZATION = 0, 1, 2, 3
 
@@ -109,34 +109,14 @@ def _add_noise(pose, noise):
 
 
 @jit_inline
-def _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale):
-    """The estimator's prediction with the command (v, w) over dt; returns (x, P, status)."""
-    if kind == UKF:
-        return pose.ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale)
-    if kind == EKF:
-        return pose.ekf_predict(x, P, v, w, dt, Q)
-    return x, P, 0
-
-
-@jit_inline
-def _correct(kind, x, P, z, R, Wm, Wc, scale, gate):
-    """The estimator's correction with a whole measured pose z (none: the controller sees z itself)."""
-    if kind == UKF:
-        return pose.ukf_update(x, P, z, R, Wm, Wc, scale, gate)
-    if kind == EKF:
-        return pose.correct(x, P, z, R, gate)
-    return z, P, USED
-
-
-@jit_inline
 def _filter_step(kind, x, P, v, w, dt, z, Q, R, Wm, Wc, scale, gate):
     """The estimator's step after the plant moved with (v, w) and the sensor read z (3.14).
 
     This is the one place a run's per-step estimation happens (the online ``Tracker`` runs its two
     halves too): predict with the command, correct with the measurement. Returns the new (x, P, status).
     """
-    x, P, predicted = _predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale)
-    x, P, updated = _correct(kind, x, P, z, R, Wm, Wc, scale, gate)
+    x, P, predicted = pose.predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale)
+    x, P, updated = pose.update(kind, x, P, z, R, Wm, Wc, scale, gate)
     return x, P, predicted | updated
 
 
@@ -280,7 +260,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record):
     ramp = _soft_start_series(time, float(controller.soft_start_tau))
     ctrl, gains = law(controller)
     kind = {NoFilter: NO_FILTER, UnscentedKalmanFilter: UKF, ExtendedKalmanFilter: EKF}[type(filt)]
-    Wm, Wc, scale = filt._pose_weights if kind == UKF else ((0.0,) * 7, (0.0,) * 7, 1.0)
+    Wm, Wc, scale = filt._pose_weights if kind == UKF else pose.NO_WEIGHTS
     Q = pose.sym6(filt.Q) if kind != NO_FILTER else (0.0,) * 6
     R = pose.sym6(filt.R) if kind != NO_FILTER else (0.0,) * 6
     gate = float(filt._gate[3]) if kind != NO_FILTER else math.inf

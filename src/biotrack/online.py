@@ -3,7 +3,7 @@
 For the components the compiled closed loop has (``loop``): backstepping, bioinspired, sliding-mode
 or feedback-linearising control, no filter or the EKF or UKF on the thesis's pose model, command
 limits, and a built-in reference path, a step runs the same kernels as ``loop._run``: the filter's
-two halves (``loop._predict``, ``loop._correct``), the reference at t (``references.reference_at``),
+two halves (``pose.predict``, ``pose.update``), the reference at t (``references.reference_at``),
 the soft start and the law (``loop._law``), and ``limit_command``. The tracker's state lives in one
 small float64 array that the kernel updates in place, its constants in another, built once
 (``constants``); nothing is allocated on the way for a whole measured pose. A pose with some components not finite is corrected
@@ -145,7 +145,7 @@ def _predicted(s, c, dt):
     P, repaired = _six(s, COV), 0
     if kind != loop.NO_FILTER:
         P, repaired = pose.health(P)
-    x, P, status = loop._predict(
+    x, P, status = pose.predict(
         kind, (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], dt, _six(c, Q6), _seven(c, WM), _seven(c, WC), c[SCALE]
     )
     status |= repaired
@@ -227,7 +227,7 @@ def _cycle(s, c, t, z0, z1, z2):
         return 0.0, 0.0, code
     if _finite(x, P):  # else: stop, in _command
         if whole:
-            x, P, updated = loop._correct(kind, x, P, (z0, z1, z2), _six(c, R6), _seven(c, WM), _seven(c, WC), c[SCALE], c[GATE])
+            x, P, updated = pose.update(kind, x, P, (z0, z1, z2), _six(c, R6), _seven(c, WM), _seven(c, WC), c[SCALE], c[GATE])
         else:
             x, P, updated = _corrected_with_gaps(c, kind, x, P, np.array([z0, z1, z2]))
         status |= updated

@@ -383,7 +383,7 @@ class KalmanFilter(Filter):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
         if self._pose:
-            return self._checked(pose.ekf_predict_batch(x, P, u, check_time_step(dt), self._pose_noise[0]), "filter predict")
+            return self._checked(pose.predict_batch(pose.EKF, x, P, u, check_time_step(dt), self._pose_noise[0], *pose.NO_WEIGHTS), "filter predict")
         return self._checked(_ekf_predict_batch(x, P, u, check_time_step(dt), m.f, m.F, m.params, self.Q), "filter predict")
 
     def update_with_status(self, x, P, z):
@@ -391,7 +391,7 @@ class KalmanFilter(Filter):
         m = self.model
         step = self._by_rows(
             z,
-            lambda rows: pose.correct_batch(x[rows], P[rows], z[rows], self._pose_noise[1], self._gate[m.m]),
+            lambda rows: pose.update_batch(pose.EKF, x[rows], P[rows], z[rows], self._pose_noise[1], *pose.NO_WEIGHTS, self._gate[m.m]),
             lambda rows: _ekf_update_batch(x[rows], P[rows], z[rows], m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate),
         )
         return self._checked(step, "filter update")
@@ -399,7 +399,7 @@ class KalmanFilter(Filter):
     def _innovation(self, x, P, z):
         m = self.model
         if self._pose:
-            return pose.innovation_batch(x, P, z, self._pose_noise[1], (0.0,) * 7, (0.0,) * 7, 1.0, False)
+            return pose.innovation_batch(x, P, z, self._pose_noise[1], *pose.NO_WEIGHTS, False)
         return _ekf_innovation_batch(x, P, z, m.h, m.H, m.params, self.R, m.meas_angles)
 
 
@@ -432,7 +432,7 @@ class UnscentedKalmanFilter(Filter):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
         if self._pose:
-            return self._checked(pose.ukf_predict_batch(x, P, u, check_time_step(dt), self._pose_noise[0], *self._pose_weights), "filter predict")
+            return self._checked(pose.predict_batch(pose.UKF, x, P, u, check_time_step(dt), self._pose_noise[0], *self._pose_weights), "filter predict")
         step = _ukf_predict_batch(x, P, u, check_time_step(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
         return self._checked(step, "filter predict")
 
@@ -441,7 +441,7 @@ class UnscentedKalmanFilter(Filter):
         m = self.model
         step = self._by_rows(
             z,
-            lambda rows: pose.ukf_update_batch(x[rows], P[rows], z[rows], self._pose_noise[1], *self._pose_weights, self._gate[m.m]),
+            lambda rows: pose.update_batch(pose.UKF, x[rows], P[rows], z[rows], self._pose_noise[1], *self._pose_weights, self._gate[m.m]),
             lambda rows: _ukf_update_batch(x[rows], P[rows], z[rows], m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate),
         )
         return self._checked(step, "filter update")

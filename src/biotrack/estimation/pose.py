@@ -26,6 +26,11 @@ from ..geometry import wrap_scalar
 from ..robot import euler_step, unicycle_step
 from .health import REJECTED, REPAIRED, USED, repair_covariance
 
+NO_FILTER, UKF, EKF = 0, 1, 2
+"""The kinds of filter ``predict`` and ``update`` run."""
+NO_WEIGHTS = ((0.0,) * 7, (0.0,) * 7, 1.0)
+"""(Wm, Wc, scale) where no sigma points are drawn (the EKF, no filter)."""
+
 SHORTCUT_SPREAD = 1.0
 """Largest heading spread sqrt(scale P_thth) (rad) of the sigma points for the Kalman form of the update."""
 
@@ -275,6 +280,27 @@ def ukf_update(x, P, z, R, Wm, Wc, scale, gate):
     return _correct(x, P, y, S, C, gate)
 
 
+@jit_inline
+def predict(kind, x, P, v, w, dt, Q, Wm, Wc, scale):
+    """The prediction of a filter of this ``kind`` with the command (v, w) over dt; (x, P, status)."""
+    if kind == UKF:
+        return ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale)
+    if kind == EKF:
+        return ekf_predict(x, P, v, w, dt, Q)
+    return x, P, 0
+
+
+@jit_inline
+def update(kind, x, P, z, R, Wm, Wc, scale, gate):
+    """The correction of a filter of this ``kind`` with a whole measured pose z; (x, P, status). With
+    no filter the estimate is the measurement itself."""
+    if kind == UKF:
+        return ukf_update(x, P, z, R, Wm, Wc, scale, gate)
+    if kind == EKF:
+        return correct(x, P, z, R, gate)
+    return z, P, USED
+
+
 # ---- between tuples and arrays -----------------------------------------------------------------
 
 
@@ -311,44 +337,24 @@ def store(x_out, P_out, i, x, P):
 
 
 @jit
-def ukf_predict_batch(x, P, u, dt, Q, Wm, Wc, scale):
+def predict_batch(kind, x, P, u, dt, Q, Wm, Wc, scale):
+    """``predict`` over batches x (runs, 3), P (runs, 3, 3), u (runs, 2), P checked on the way in."""
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
         xi, Pi, repaired = _load(x, P, i)
-        xi, Pi, status[i] = ukf_predict(xi, Pi, u[i, 0], u[i, 1], dt, Q, Wm, Wc, scale)
+        xi, Pi, status[i] = predict(kind, xi, Pi, u[i, 0], u[i, 1], dt, Q, Wm, Wc, scale)
         status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
 
 
 @jit
-def ukf_update_batch(x, P, z, R, Wm, Wc, scale, gate):
+def update_batch(kind, x, P, z, R, Wm, Wc, scale, gate):
+    """``update`` over batches x (runs, 3), P (runs, 3, 3), z (runs, 3), P checked on the way in."""
     x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
         xi, Pi, repaired = _load(x, P, i)
-        xi, Pi, status[i] = ukf_update(xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, Wm, Wc, scale, gate)
-        status[i] |= repaired
-        store(x_out, P_out, i, xi, Pi)
-    return x_out, P_out, status
-
-
-@jit
-def ekf_predict_batch(x, P, u, dt, Q):
-    x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
-    for i in range(x.shape[0]):
-        xi, Pi, repaired = _load(x, P, i)
-        xi, Pi, status[i] = ekf_predict(xi, Pi, u[i, 0], u[i, 1], dt, Q)
-        status[i] |= repaired
-        store(x_out, P_out, i, xi, Pi)
-    return x_out, P_out, status
-
-
-@jit
-def correct_batch(x, P, z, R, gate):
-    x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
-    for i in range(x.shape[0]):
-        xi, Pi, repaired = _load(x, P, i)
-        xi, Pi, status[i] = correct(xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, gate)
+        xi, Pi, status[i] = update(kind, xi, Pi, (z[i, 0], z[i, 1], z[i, 2]), R, Wm, Wc, scale, gate)
         status[i] |= repaired
         store(x_out, P_out, i, xi, Pi)
     return x_out, P_out, status
