@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 import biotrack
-from biotrack.noise import covariance_sqrt, run_generator
+from biotrack.noise.streams import covariance_sqrt, run_generator
 
 SCENARIO = "circle-noise"
 
@@ -87,7 +87,7 @@ def scaling(runs, repeats):
     for threads in (1, None):
         for r, t in ((runs // 8, T), (runs // 4, T), (runs // 2, T), (runs // 4, 2 * T), (runs // 4, 4 * T)):
             steps = biotrack.load_scenario(SCENARIO, {"T": t}).steps
-            rows.append((threads or biotrack.loop.threads(), r, steps, bench_biotrack(r, repeats, threads, t)))
+            rows.append((threads or biotrack.sim.batch.threads(), r, steps, bench_biotrack(r, repeats, threads, t)))
     return rows
 
 

@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 import biotrack
 from biotrack.cli import main
 from biotrack.control import CommandLimits
-from biotrack.faults import FaultsConfig
-from biotrack.plants import Disturbance
+from biotrack.plants.faults import FaultsConfig
+from biotrack.plants.kinematic import Disturbance
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig, parse_value
 

@@ -15,7 +15,7 @@ import pytest
 
 import biotrack
 from biotrack import _jit
-from biotrack.estimation import filters
+from biotrack.estimation import ekf, ukf
 from biotrack.estimation.models import linear_model
 
 PACKAGE = Path(biotrack.__file__).resolve().parent
@@ -46,13 +46,13 @@ def test_importing_the_cli_loads_no_plotting_tables_or_optimiser_and_compiles_no
 
 
 def test_a_fixed_signature_kernel_compiles_that_signature_on_first_use_and_no_other():
-    kernel = filters._ukf_predict_batch
+    kernel = ukf._ukf_predict_batch
     assert isinstance(kernel, _jit._OnFirstCall)
     models = [linear_model([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]], [[1.0, 0.0]]),
               linear_model([[1.0, 0.2], [0.0, 0.9]], [[0.1], [0.1]], [[1.0, 1.0]])]
     x, P, u = np.zeros((4, 2)), np.tile(np.eye(2), (4, 1, 1)), np.ones((4, 1))
     for model in models:  # two models, two process functions: one compiled kernel serves both
-        f = filters.UnscentedKalmanFilter(model=model, Q=1e-3, R=1e-2)
+        f = ukf.UnscentedKalmanFilter(model=model, Q=1e-3, R=1e-2)
         x_new, P_new = f.predict(x, P, u, 0.1)
         np.testing.assert_allclose(x_new, np.tile(model.params[7:9], (4, 1)), atol=1e-12)  # A 0 + B 1
     assert kernel.signatures == [kernel._signature.args]
@@ -65,7 +65,7 @@ def test_a_fixed_signature_kernel_compiles_that_signature_on_first_use_and_no_ot
 def test_a_fixed_signature_kernel_called_first_from_another_kernel():
     """The first call may come from compiled code: typing that call compiles the signature."""
     model = linear_model([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]], [[1.0, 0.0]])
-    kernel = filters._ekf_innovation_batch
+    kernel = ekf._ekf_innovation_batch
 
     @numba.njit
     def caller(x, P, z, h, H, params, R, angles):
@@ -73,7 +73,7 @@ def test_a_fixed_signature_kernel_called_first_from_another_kernel():
 
     x, P, z, R = np.zeros((3, 2)), np.tile(np.eye(2), (3, 1, 1)), np.ones((3, 1)), np.eye(1) * 0.1
     y, S = caller(x, P, z, model.h, model.H, model.params, R, model.meas_angles)
-    expected = filters.KalmanFilter(model=model, Q=0.0, R=0.1).innovation(x, P, z)
+    expected = ekf.KalmanFilter(model=model, Q=0.0, R=0.1).innovation(x, P, z)
     assert np.array_equal(y, expected[0]) and np.array_equal(S, expected[1])
     assert len(kernel.signatures) == 1 and not kernel._can_compile
 

@@ -4,12 +4,12 @@ The thesis's system: a bioinspired backstepping controller (a Grossberg shunting
 backstepping's C1 e_X) with a Kalman filter in the loop. Start with ``simulate("line-4")``.
 """
 
+from .analysis.metrics import Metrics
+from .analysis.results import SimResult
 from .estimation.health import StepStatus
-from .metrics import Metrics
-from .results import SimResult
+from .online.tracker import Tracker
 from .scenario import Scenario, load_scenario, shipped_scenarios
-from .sim import simulate, simulate_metrics
-from .tracker import Tracker
+from .sim.simulation import simulate, simulate_metrics
 
 __version__ = "0.1.0"
 

@@ -56,7 +56,7 @@ def list_scenarios():
 @_clean_errors
 def run(scenario, runs, seed, settings, as_json, save):
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
-    from .sim import simulate
+    from .sim.simulation import simulate
 
     sc = load_scenario(scenario, _overrides(settings))
     result = simulate(sc, runs=runs, seed=seed)
@@ -78,7 +78,7 @@ def _print_table(sc, result, metrics):
     from rich.console import Console
     from rich.table import Table
 
-    from .metrics import UNITS
+    from .analysis.metrics import UNITS
 
     table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {result.runs} run(s), seed {result.seed}")
     for col in ("metric", "mean", "std", "95% CI of the mean", "unit"):
@@ -107,7 +107,7 @@ def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, condition
     from rich.console import Console
     from rich.progress import Progress
 
-    from .compare import load_suite, run_suite
+    from .studies.compare import load_suite, run_suite
 
     s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
     overrides = _overrides(settings)
@@ -161,8 +161,8 @@ def future_work(runs, seed, settings, out):
     the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
     from pathlib import Path
 
-    from .future_work import future_work as answer
-    from .future_work import to_markdown
+    from .studies.future_work import future_work as answer
+    from .studies.future_work import to_markdown
 
     text = to_markdown(answer(runs=runs, seed=seed, overrides=_overrides(settings)))
     if out:

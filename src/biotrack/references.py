@@ -11,8 +11,9 @@ The built-in paths are kernels over one time t (``derivatives_at(kind, params, t
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 

@@ -8,6 +8,7 @@ names the scenario, the dotted key and the rule. The thesis's experiments ship a
 
 import dataclasses
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -19,7 +20,6 @@ import numpy as np
 import tomli_w
 
 from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
-from .faults import FaultsConfig
 from .control.base import check_gains
 from .control.limits import CommandLimits
 from .estimation import (
@@ -35,7 +35,8 @@ from .estimation import (
     check_covariance,
     unicycle_pose_model,
 )
-from .plants import Disturbance, Plant
+from .plants.faults import FaultsConfig
+from .plants.kinematic import Disturbance, KinematicPlant
 from .references import REFERENCE_TYPES, Reference
 from .robot import DifferentialDrive
 
@@ -361,7 +362,7 @@ class Scenario:
     @property
     def plant(self):
         """The true robot this scenario's loop drives (nominal geometry, integrator, disturbances)."""
-        return Plant(self.robot.drive, self.disturbance, self.robot.integrator == "exact_arc", self.dt)
+        return KinematicPlant(self.robot.drive, self.disturbance, self.robot.integrator == "exact_arc", self.dt)
 
     @property
     def steps(self):
@@ -492,7 +493,7 @@ def shipped_scenarios():
     return shipped_names("scenarios")
 
 
-def load_scenario(name_or_path, overrides=None):
+def load_scenario(name_or_path: "str | os.PathLike", overrides: "dict | None" = None) -> "Scenario":
     """A shipped scenario by name (see ``shipped_scenarios()``) or a TOML file by path."""
     if isinstance(name_or_path, Scenario):
         return name_or_path.with_overrides(overrides) if overrides else name_or_path

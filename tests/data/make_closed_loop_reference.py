@@ -3,8 +3,11 @@ compiled loop (a Python loop over steps calling batch kernels), for test_referen
 
 Run once on that code: python tests/data/make_closed_loop_reference.py tests/data/closed_loop_reference.npz
 """
-import json, sys
+import json
+import sys
+
 import numpy as np
+
 import biotrack
 
 VARIANTS = {f"{n}": (n, {}) for n in biotrack.shipped_scenarios()}

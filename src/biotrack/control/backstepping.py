@@ -5,8 +5,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
+from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
+
+KIND = 0
+"""The compiled cycle's code for this law; its parameters are (C1, C2, C3)."""
 
 
 @jit
@@ -15,6 +19,14 @@ def backstepping_law(e_X, e_Y, e_theta, v_d, w_d, C1, C2, C3):
     v = C1 * e_X + v_d * math.cos(e_theta)
     w = w_d + C2 * v_d * e_Y + C3 * v_d * math.sin(e_theta)
     return v, w
+
+
+@jit_inline
+def compiled_law(p, e_X, e_Y, e_theta, v_d, w_d, state, dt):
+    """The law as the compiled cycle calls every law: parameters p, the conditioned error, the
+    feed-forward, the law's state (unused here) and the step; returns (v, w, state)."""
+    v, w = backstepping_law(e_X, e_Y, e_theta, v_d, w_d, p[0], p[1], p[2])
+    return v, w, state
 
 
 @jit
@@ -39,6 +51,11 @@ class Backstepping(Controller):
     def __post_init__(self):
         check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
+
+    @property
+    def spec(self):
+        """The compiled cycle's kind and parameters (None for a subclass, whose law may differ)."""
+        return spec(KIND, self.C1, self.C2, self.C3) if type(self) is Backstepping else None
 
     def _command(self, error, v_d, w_d, state, dt):
         v, w = _backstepping_batch(error, v_d, w_d, self.C1, self.C2, self.C3)

@@ -4,9 +4,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
+from ..specs import spec
 from .backstepping import backstepping_law
 from .base import Controller, check_gains, check_nonnegative
+
+KIND = 1
+"""The compiled cycle's code for this law; its parameters are (C2, C3, A, B, D), its state v_s."""
 
 
 @jit
@@ -32,6 +36,12 @@ def bioinspired_law(e_X, e_Y, e_theta, v_d, w_d, v_s, C2, C3, A, B, D, dt):
     v_s = shunting_step(v_s, e_X, A, B, D, dt)
     v_ff, w = backstepping_law(e_X, e_Y, e_theta, v_d, w_d, 0.0, C2, C3)
     return v_s + v_ff, w, v_s
+
+
+@jit_inline
+def compiled_law(p, e_X, e_Y, e_theta, v_d, w_d, v_s, dt):
+    """``bioinspired_law`` as the compiled cycle calls every law; returns (v, w, new v_s)."""
+    return bioinspired_law(e_X, e_Y, e_theta, v_d, w_d, v_s, p[0], p[1], p[2], p[3], p[4], dt)
 
 
 @jit
@@ -63,6 +73,11 @@ class Bioinspired(Controller):
     def __post_init__(self):
         check_gains("controller", C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
+
+    @property
+    def spec(self):
+        """The compiled cycle's kind and parameters (None for a subclass, whose law may differ)."""
+        return spec(KIND, self.C2, self.C3, self.A, self.B, self.D) if type(self) is Bioinspired else None
 
     def _command(self, error, v_d, w_d, state, dt):
         return _bioinspired_batch(error, v_d, w_d, state, self.C2, self.C3, self.A, self.B, self.D, dt)

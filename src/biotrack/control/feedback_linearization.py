@@ -22,8 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
+from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
+
+KIND = 3
+"""The compiled cycle's code for this law; its parameters are (lookahead, point_gain)."""
 
 
 @jit
@@ -41,6 +45,13 @@ def feedback_linearization_law(e_X, e_Y, e_theta, v_d, w_d, lookahead, K):
     v = v_d * c - lookahead * w_d * s + K * e_bX
     w = (v_d * s + lookahead * w_d * c + K * e_bY) / lookahead
     return v, w
+
+
+@jit_inline
+def compiled_law(p, e_X, e_Y, e_theta, v_d, w_d, state, dt):
+    """``feedback_linearization_law`` as the compiled cycle calls every law; returns (v, w, state)."""
+    v, w = feedback_linearization_law(e_X, e_Y, e_theta, v_d, w_d, p[0], p[1])
+    return v, w, state
 
 
 @jit
@@ -64,6 +75,11 @@ class FeedbackLinearization(Controller):
     def __post_init__(self):
         check_gains("controller", lookahead=self.lookahead, point_gain=self.point_gain)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
+
+    @property
+    def spec(self):
+        """The compiled cycle's kind and parameters (None for a subclass, whose law may differ)."""
+        return spec(KIND, self.lookahead, self.point_gain) if type(self) is FeedbackLinearization else None
 
     def _command(self, error, v_d, w_d, state, dt):
         v, w = _feedback_linearization_batch(error, v_d, w_d, self.lookahead, self.point_gain)

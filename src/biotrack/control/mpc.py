@@ -25,7 +25,6 @@ from .._jit import jit
 from ..robot import unicycle_step
 from .base import Controller, check_gains, check_nonnegative
 
-
 _blas = []  # the process's ThreadpoolController, found once (finding the libraries reads /proc)
 
 

@@ -25,8 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
+from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
+
+KIND = 2
+"""The compiled cycle's code for this law; its parameters are (K_X, K_theta, eta_X, eta_theta, c_Y, layer)."""
 
 SWITCHING = ("sign", "saturation")
 
@@ -53,6 +57,13 @@ def sliding_mode_law(e_X, e_Y, e_theta, v_d, w_d, K_X, K_theta, eta_X, eta_theta
     w = w_d + c_Y * v_d * math.sin(e_theta) / slope + K_theta * s_theta + eta_theta * switching_term(s_theta, boundary_layer)
     v = v_d * math.cos(e_theta) + w * e_Y + K_X * s_X + eta_X * switching_term(s_X, boundary_layer)
     return v, w
+
+
+@jit_inline
+def compiled_law(p, e_X, e_Y, e_theta, v_d, w_d, state, dt):
+    """``sliding_mode_law`` as the compiled cycle calls every law; returns (v, w, state)."""
+    v, w = sliding_mode_law(e_X, e_Y, e_theta, v_d, w_d, p[0], p[1], p[2], p[3], p[4], p[5])
+    return v, w, state
 
 
 @jit
@@ -94,6 +105,13 @@ class SlidingMode(Controller):
     def layer(self):
         """The boundary-layer width the kernel uses: 0 for sign switching."""
         return self.boundary_layer if self.switching == "saturation" else 0.0
+
+    @property
+    def spec(self):
+        """The compiled cycle's kind and parameters (None for a subclass, whose law may differ)."""
+        if type(self) is not SlidingMode:
+            return None
+        return spec(KIND, self.K_X, self.K_theta, self.eta_X, self.eta_theta, self.c_Y, self.layer)
 
     def _command(self, error, v_d, w_d, state, dt):
         v, w = _sliding_mode_batch(error, v_d, w_d, self.K_X, self.K_theta, self.eta_X, self.eta_theta, self.c_Y, self.layer)

@@ -1,31 +1,20 @@
 """State estimation: models, sigma points, and the KF / EKF / UKF, SVSF, adaptive UKF and particle
 filter behind one interface (``state``: start / predict_state / update_state)."""
 
+from ..checks import check_covariance
 from .adaptive import AdaptiveUKF, adaptive_ukf_update, nearest_psd
-from .filters import (
-    ON_BAD_COVARIANCE,
-    ExtendedKalmanFilter,
-    Filter,
-    KalmanFilter,
-    NoFilter,
-    UnscentedKalmanFilter,
-    check_covariance,
-    ekf_predict,
-    ekf_innovation,
-    ekf_update,
-    ukf_predict,
-    ukf_innovation,
-    ukf_update,
-    unscented_transform,
-)
+from .base import ON_BAD_COVARIANCE, Filter, NoFilter
+from .ekf import ExtendedKalmanFilter, KalmanFilter, ekf_innovation, ekf_predict, ekf_update
 from .health import BadCovarianceError, CovarianceRepairWarning, StepStatus
 from .kalman import kalman_correct
 from .models import StateSpaceModel, linear_model, unicycle_pose_model
 from .particle import ParticleFilter, particle_predict, particle_update, systematic_resample
-from .srukf import SquareRootUKF, srukf_predict, srukf_update
+from .sequence import FilteredSequence, filter_sequence
 from .sigma_points import SigmaPoints, sigma_points
+from .srukf import SquareRootUKF, srukf_predict, srukf_update
 from .state import FilterState, Stepwise
 from .svsf import SmoothVariableStructureFilter, svsf_update
+from .ukf import UnscentedKalmanFilter, ukf_innovation, ukf_predict, ukf_update, unscented_transform
 
 __all__ = [
     "ON_BAD_COVARIANCE",
@@ -39,6 +28,7 @@ __all__ = [
     "ExtendedKalmanFilter",
     "Filter",
     "FilterState",
+    "FilteredSequence",
     "KalmanFilter",
     "NoFilter",
     "ParticleFilter",
@@ -52,6 +42,7 @@ __all__ = [
     "ekf_predict",
     "ekf_innovation",
     "ekf_update",
+    "filter_sequence",
     "kalman_correct",
     "linear_model",
     "nearest_psd",

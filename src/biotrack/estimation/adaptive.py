@@ -26,7 +26,7 @@ import numpy as np
 from numba import types
 
 from .._jit import MEASUREMENT_FN, PROCESS_FN, jit, kernel, mask, mat, mats, vec
-from .filters import UnscentedKalmanFilter, flags, ukf_innovation, ukf_predict
+from .base import flags
 from .health import (
     MISSING,
     REJECTED,
@@ -39,6 +39,7 @@ from .health import (
 )
 from .kalman import kalman_correct
 from .state import FilterState
+from .ukf import UnscentedKalmanFilter, ukf_innovation, ukf_predict
 
 ADAPT = ("QR", "Q", "R", "none")
 

@@ -20,10 +20,11 @@ from numba import types
 
 from .._jit import MEASUREMENT_FN, PROCESS_FN, jit, kernel, mask, mat, mats, vec
 from ..geometry import residual, wrap_scalar
-from ..noise import covariance_sqrt, filter_generator
-from .filters import Filter, flags, unscented_transform
+from ..noise.streams import covariance_sqrt, filter_generator
+from .base import Filter, flags
 from .health import MISSING, check_bad_covariance, covariance_health, finite_components, measurement_status, take_block, take_rows
 from .state import FilterState, run_ids
+from .ukf import unscented_transform
 
 LIKELIHOODS = ("gaussian", "student_t")
 

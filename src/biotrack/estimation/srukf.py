@@ -22,10 +22,9 @@ import numpy as np
 from numba import types
 
 from .._jit import MEASUREMENT_FN, PROCESS_FN, jit, kernel, mask, mat, mats, vec
+from ..checks import check_time_step
 from ..geometry import add_wrapped, residual, weighted_mean
-from ..noise import covariance_sqrt
-from ..validation import check_time_step
-from .filters import UnscentedKalmanFilter
+from ..noise.streams import covariance_sqrt
 from .health import (
     MISSING,
     REJECTED,
@@ -40,6 +39,7 @@ from .health import (
 )
 from .sigma_points import sigma_points_from_factor
 from .state import FilterState
+from .ukf import UnscentedKalmanFilter
 
 
 @jit

@@ -14,7 +14,7 @@ where ``state`` is a ``FilterState``. ``Stepwise`` gives them to a filter by cal
 more overrides the ones that change it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -75,3 +75,15 @@ class Stepwise:
     def update_state(self, state, z):
         x, P, status = self.update_with_status(state.x, state.P, z)
         return FilterState(x, P, state.extra, status)
+
+
+def estimate_objects(filt, belief, u, dt, z):
+    """The filter's half of the closed-loop cycle through its object (``sim.cycle.estimate`` is the
+    compiled one): ``predict_state`` with the commands u (runs, nu) over dt, then ``update_state`` with
+    z (runs, m); the status of the two steps together in the new state. A prediction that is not finite
+    is returned uncorrected (the caller stops the robot)."""
+    predicted = filt.predict_state(belief, u, dt)
+    if not (np.all(np.isfinite(predicted.x)) and np.all(np.isfinite(predicted.P))):
+        return predicted
+    corrected = filt.update_state(predicted, z)
+    return replace(corrected, status=predicted.status | corrected.status)

@@ -27,7 +27,8 @@ from numba import types
 
 from .._jit import MEASUREMENT_FN, MEASUREMENT_JACOBIAN_FN, jit, kernel, mask, mat, mats, vec
 from ..geometry import add_wrapped, residual
-from .filters import Filter, _ekf_innovation_batch, _ekf_predict_batch, flags
+from .base import Filter, flags
+from .ekf import _ekf_innovation_batch, _ekf_predict_batch
 from .health import (
     MISSING,
     REJECTED,

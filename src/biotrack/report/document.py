@@ -4,8 +4,8 @@ Section builders (``sections.py``) produce these records; ``render.py`` writes t
 Text is plain prose with ``code`` and **bold** spans only, so both renderers treat it alike.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 VERDICTS = ("confirmed", "confirmed with a correction", "not confirmed")
 

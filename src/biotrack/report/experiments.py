@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..metrics import Metrics
+from ..analysis.metrics import Metrics
 from ..robot import tracking_error
 from ..scenario import load_scenario
-from ..sim import simulate
+from ..sim.simulation import simulate
 
 CONTROLLERS = ("backstepping", "bioinspired")
 STEADY_FROM = 5.0

@@ -1,7 +1,7 @@
 """The report's sections on the thesis's two future-work claims (``biotrack.future_work``): the same
 studies, simulated with the report's Monte Carlo runs and seed, as a table and an answer per scenario."""
 
-from .. import future_work as fw
+from ..studies import future_work as fw
 from .document import Table, Text, Verdict
 from .experiments import Simulation
 from .sections import Content, SectionBuilder

@@ -201,7 +201,7 @@ def _plain(value):
 
 def metrics_rows(report):
     """One row per simulation and metric: mean, std and the 95% interval of the mean over its runs."""
-    from ..metrics import UNITS
+    from ..analysis.metrics import UNITS
 
     rows = []
     for key, o in report.outcomes.items():

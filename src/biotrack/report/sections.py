@@ -8,10 +8,11 @@ To add a section, write the two functions and append a builder to ``SECTIONS`` (
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
+
 from . import figures
 from .document import Figure, Section, Table, Text, Verdict
 from .experiments import (

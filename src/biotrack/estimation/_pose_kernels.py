@@ -1,0 +1,412 @@
+"""The filters on the thesis's model, one robot at a time, in fixed-size tuple maths: a private specialisation.
+
+The general kernels (``ekf``, ``ukf``) are the filters; this module specialises them to the thesis's
+model, the Euler unicycle (2.50) driven by (v, w) with the full pose measured, z = p + mu (3.14), so
+that the compiled cycle, the filter objects and the online tracker run a step with no array made,
+passed or reference-counted. It is private, and the tests that hold it equal to the general kernels
+(tests/estimation/test_pose_kernels.py) are its contract. A robot's estimate is a 3-tuple ``x``, its
+covariance a 6-tuple ``P = (p00, p01, p02, p11, p12, p22)`` (the upper triangle; Q and R likewise),
+the sigma-point weights 7-tuples. Each step returns a status as the general kernels do (``health``):
+the chi-square gate, and the repair of a covariance that lost its Cholesky factor (the repair itself,
+rare, is the general kernel's). The kernels take a healthy P (one with a Cholesky factor) and return
+one, so a filter checks its covariance once a step; a P from outside goes through
+``checked_covariance`` first (the batch functions below do that).
+
+A filter's parameters reach the kernels as one float64 vector (its ``spec``, ``filter_params``) with
+the slots below.
+
+The measurement is linear (h = identity), so the UKF's correction with sigma points drawn anew from
+the predicted (x, P) is exactly the Kalman correction: the points reproduce x and P, so z_hat = x,
+S = P + R and Pxz = P (2.42-2.48 with Z_i = X_i). ``pose_ukf_update`` uses that form while the heading
+spread of the points stays well inside (-pi, pi), and the sigma-point form with Z = X otherwise, where
+wrapping the points' headings would make the two differ.
+"""
+
+import math
+
+import numpy as np
+
+from .._jit import jit, jit_inline
+from ..geometry import wrap_scalar
+from ..robot import euler_step, unicycle_step
+from .health import REJECTED, REPAIRED, USED, repair_covariance
+
+NO_FILTER, UKF, EKF = 0, 1, 2
+"""The kinds of filter ``predict`` and ``update`` run."""
+NO_WEIGHTS = ((0.0,) * 7, (0.0,) * 7, 1.0)
+"""(Wm, Wc, scale) where no sigma points are drawn (the EKF, no filter)."""
+
+# slots of a filter's parameter vector
+Q6, R6, WM, WC, SCALE, GATES, RAISE = 0, 6, 12, 19, 26, 27, 31
+"""Q and R (upper triangles), the sigma-point weights Wm and Wc (7 each) and their scale, the chi-square
+gate for 0..3 finite components (4), and 1 when a repaired covariance must raise instead."""
+PARAMS_SIZE = 32
+
+SHORTCUT_SPREAD = 1.0
+"""Largest heading spread sqrt(scale P_thth) (rad) of the sigma points for the Kalman form of the update."""
+
+
+@jit
+def _cholesky(P, scale):
+    """Lower Cholesky factor of scale * P as (l00, l10, l11, l20, l21, l22)."""
+    p00, p01, p02, p11, p12, p22 = P
+    l00 = math.sqrt(scale * p00)
+    l10 = scale * p01 / l00
+    l20 = scale * p02 / l00
+    l11 = math.sqrt(scale * p11 - l10 * l10)
+    l21 = (scale * p12 - l20 * l10) / l11
+    l22 = math.sqrt(scale * p22 - (l20 * l20 + l21 * l21))
+    return l00, l10, l11, l20, l21, l22
+
+
+@jit
+def pose_sigma_points(x, P, scale):
+    """The 7 points x, x + L_k, x - L_k with L = chol(scale P) (2.33-2.37), a tuple of 3-tuples."""
+    x0, x1, x2 = x
+    l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
+    return (
+        (x0, x1, x2),
+        (x0 + l00, x1 + l10, x2 + l20),
+        (x0, x1 + l11, x2 + l21),
+        (x0, x1, x2 + l22),
+        (x0 - l00, x1 - l10, x2 - l20),
+        (x0, x1 - l11, x2 - l21),
+        (x0, x1, x2 - l22),
+    )
+
+
+@jit_inline
+def _mean(Y, Wm):
+    """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on the circle."""
+    r0, r1, r2 = Y[0]
+    s0 = s1 = s2 = 0.0
+    for i in range(1, 7):
+        s0 += Wm[i] * (Y[i][0] - r0)
+        s1 += Wm[i] * (Y[i][1] - r1)
+        s2 += Wm[i] * wrap_scalar(Y[i][2] - r2)
+    return r0 + s0, r1 + s1, wrap_scalar(r2 + s2)
+
+
+@jit
+def _positive_definite(P):
+    """True when P is finite with positive pivots (LDL^T), i.e. when its Cholesky factor exists."""
+    p00, p01, p02, p11, p12, p22 = P
+    if not (math.isfinite(p00) and math.isfinite(p01) and math.isfinite(p02) and math.isfinite(p11) and math.isfinite(p12) and math.isfinite(p22)):
+        return False
+    if not p00 > 0.0:
+        return False
+    l10, l20 = p01 / p00, p02 / p00
+    d1 = p11 - l10 * p01
+    if not d1 > 0.0:
+        return False
+    e = p12 - l20 * p01
+    return p22 - l20 * p02 - (e / d1) * e > 0.0
+
+
+@jit
+def _repaired(P):
+    """The general kernel's repair of P, a 6-tuple (the rare path of ``checked_covariance``, kept out of line)."""
+    p00, p01, p02, p11, p12, p22 = P
+    A = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+    B = repair_covariance(A)
+    return (B[0, 0], B[0, 1], B[0, 2], B[1, 1], B[1, 2], B[2, 2])
+
+
+@jit
+def checked_covariance(P):
+    """(P, 0) when P has a Cholesky factor, else the repaired P and REPAIRED (``health.covariance_health``)."""
+    if _positive_definite(P):
+        return P, 0
+    return _repaired(P), REPAIRED
+
+
+@jit
+def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
+    """f at the points x + l and x - l (l a column of L) from cos and sin of the heading c, s.
+
+    cos and sin of theta +- l2 come from the angle-sum identities, so the 7 points need 4 sincos.
+    """
+    cl, sl = math.cos(l2), math.sin(l2)
+    plus = euler_step(x[0] + l0, x[1] + l1, x[2] + l2, c * cl - s * sl, s * cl + c * sl, v, w, dt)
+    minus = euler_step(x[0] - l0, x[1] - l1, x[2] - l2, c * cl + s * sl, s * cl - c * sl, v, w, dt)
+    return plus, minus
+
+
+@jit_inline
+def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
+    """UKF prediction (2.33-2.41) through the Euler unicycle; returns the new (x, P, status).
+
+    The sigma points x, x + L_k, x - L_k (L = chol(scale P), 2.33-2.37) each moved by f (2.39); the
+    mean is their weighted (circular, for the heading) mean (2.40), the covariance Q plus the
+    weighted outer products of the residuals (2.41).
+    """
+    l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
+    c, s = math.cos(x[2]), math.sin(x[2])
+    y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt)
+    y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt)
+    y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt)
+    Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)
+    m = _mean(Y, Wm)
+    c00, c01, c02, c11, c12, c22 = Q
+    for i in range(7):
+        d0 = Y[i][0] - m[0]
+        d1 = Y[i][1] - m[1]
+        d2 = wrap_scalar(Y[i][2] - m[2])
+        c00 += Wc[i] * (d0 * d0)
+        c01 += Wc[i] * (d0 * d1)
+        c02 += Wc[i] * (d0 * d2)
+        c11 += Wc[i] * (d1 * d1)
+        c12 += Wc[i] * (d1 * d2)
+        c22 += Wc[i] * (d2 * d2)
+    P_new, repaired = checked_covariance((c00, c01, c02, c11, c12, c22))
+    return m, P_new, repaired
+
+
+@jit_inline
+def pose_ekf_predict(x, P, v, w, dt, Q):
+    """EKF prediction (2.24-2.27) through the Euler unicycle: x = f(x), P = F P F^T + Q; and the status."""
+    p00, p01, p02, p11, p12, p22 = P
+    a = -v * dt * math.sin(x[2])  # F = [[1, 0, a], [0, 1, b], [0, 0, 1]] (unicycle_jacobian)
+    b = v * dt * math.cos(x[2])
+    f0, f1, f2 = p00 + a * p02, p01 + a * p12, p02 + a * p22  # first row of F P
+    g1, g2 = p11 + b * p12, p12 + b * p22  # second row of F P (from column 1)
+    P_new, repaired = checked_covariance((f0 + a * f2 + Q[0], f1 + b * f2 + Q[1], f2 + Q[2], g1 + b * g2 + Q[3], g2 + Q[4], p22 + Q[5]))
+    return unicycle_step(x[0], x[1], x[2], v, w, dt, False), P_new, repaired
+
+
+@jit_inline
+def _correct(x, P, y, S, C, gate):
+    """x + K y and P - K S K^T with the gain K = C S^-1 (2.21-2.23, 2.46-2.48); the heading wrapped.
+
+    S is the innovation covariance (a symmetric positive definite 6-tuple), C the state-measurement
+    cross-covariance as a row-major 9-tuple; K S K^T = K C^T, kept symmetric by averaging each
+    off-diagonal entry with its mirror image. As ``kalman.gated_correct``: a normalised innovation
+    squared y^T S^-1 y above ``gate`` leaves x and P as they were (REJECTED); else the status is USED,
+    plus REPAIRED when the new P had to be mended.
+    """
+    s00, s01, s02, s11, s12, s22 = S
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = C
+    a00 = s11 * s22 - s12 * s12  # S^-1 by cofactors
+    a01 = s02 * s12 - s01 * s22
+    a02 = s01 * s12 - s02 * s11
+    a11 = s00 * s22 - s02 * s02
+    a12 = s01 * s02 - s00 * s12
+    a22 = s00 * s11 - s01 * s01
+    inv_det = 1.0 / (s00 * a00 + s01 * a01 + s02 * a02)
+    i00, i01, i02 = a00 * inv_det, a01 * inv_det, a02 * inv_det
+    i11, i12, i22 = a11 * inv_det, a12 * inv_det, a22 * inv_det
+    y0, y1, y2 = y
+    nis = y0 * (i00 * y0 + i01 * y1 + i02 * y2) + y1 * (i01 * y0 + i11 * y1 + i12 * y2) + y2 * (i02 * y0 + i12 * y1 + i22 * y2)
+    if nis > gate:
+        return x, P, REJECTED
+    k00 = c00 * i00 + c01 * i01 + c02 * i02
+    k01 = c00 * i01 + c01 * i11 + c02 * i12
+    k02 = c00 * i02 + c01 * i12 + c02 * i22
+    k10 = c10 * i00 + c11 * i01 + c12 * i02
+    k11 = c10 * i01 + c11 * i11 + c12 * i12
+    k12 = c10 * i02 + c11 * i12 + c12 * i22
+    k20 = c20 * i00 + c21 * i01 + c22 * i02
+    k21 = c20 * i01 + c21 * i11 + c22 * i12
+    k22 = c20 * i02 + c21 * i12 + c22 * i22
+    x_new = (
+        x[0] + (k00 * y0 + k01 * y1 + k02 * y2),
+        x[1] + (k10 * y0 + k11 * y1 + k12 * y2),
+        wrap_scalar(x[2] + (k20 * y0 + k21 * y1 + k22 * y2)),
+    )
+    p00, p01, p02, p11, p12, p22 = P
+    # entry (i, j) of K C^T is row i of K dotted with row j of C
+    q00 = p00 - (k00 * c00 + k01 * c01 + k02 * c02)
+    q11 = p11 - (k10 * c10 + k11 * c11 + k12 * c12)
+    q22 = p22 - (k20 * c20 + k21 * c21 + k22 * c22)
+    q01 = 0.5 * ((p01 - (k00 * c10 + k01 * c11 + k02 * c12)) + (p01 - (k10 * c00 + k11 * c01 + k12 * c02)))
+    q02 = 0.5 * ((p02 - (k00 * c20 + k01 * c21 + k02 * c22)) + (p02 - (k20 * c00 + k21 * c01 + k22 * c02)))
+    q12 = 0.5 * ((p12 - (k10 * c20 + k11 * c21 + k12 * c22)) + (p12 - (k20 * c10 + k21 * c11 + k22 * c12)))
+    P_new, repaired = checked_covariance((q00, q01, q02, q11, q12, q22))
+    return x_new, P_new, USED | repaired
+
+
+@jit_inline
+def _kalman_innovation(x, P, z, R):
+    """The full-pose measurement's innovation (H = I, 2.28-2.30): y = z - x with the heading residual
+    wrapped, S = P + R, and the cross-covariance P as a row-major 9-tuple; (y, S, C) as ``_correct`` takes them."""
+    p00, p01, p02, p11, p12, p22 = P
+    S = (p00 + R[0], p01 + R[1], p02 + R[2], p11 + R[3], p12 + R[4], p22 + R[5])
+    y = (z[0] - x[0], z[1] - x[1], wrap_scalar(z[2] - x[2]))
+    return y, S, (p00, p01, p02, p01, p11, p12, p02, p12, p22)
+
+
+@jit
+def _sigma_innovation(x, P, z, R, Wm, Wc, scale):
+    """The UKF's innovation from sigma points of (x, P) with Z = X (2.42-2.45): z_hat their mean, S = R
+    plus their weighted outer products about z_hat, Pxz their cross products about x and z_hat."""
+    X = pose_sigma_points(x, P, scale)
+    h = _mean(X, Wm)
+    s00, s01, s02, s11, s12, s22 = R
+    c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = 0.0
+    for i in range(7):
+        d0, d1, d2 = X[i][0] - h[0], X[i][1] - h[1], wrap_scalar(X[i][2] - h[2])
+        e0, e1, e2 = X[i][0] - x[0], X[i][1] - x[1], wrap_scalar(X[i][2] - x[2])
+        s00 += Wc[i] * (d0 * d0)
+        s01 += Wc[i] * (d0 * d1)
+        s02 += Wc[i] * (d0 * d2)
+        s11 += Wc[i] * (d1 * d1)
+        s12 += Wc[i] * (d1 * d2)
+        s22 += Wc[i] * (d2 * d2)
+        c00 += Wc[i] * (e0 * d0)
+        c01 += Wc[i] * (e0 * d1)
+        c02 += Wc[i] * (e0 * d2)
+        c10 += Wc[i] * (e1 * d0)
+        c11 += Wc[i] * (e1 * d1)
+        c12 += Wc[i] * (e1 * d2)
+        c20 += Wc[i] * (e2 * d0)
+        c21 += Wc[i] * (e2 * d1)
+        c22 += Wc[i] * (e2 * d2)
+    y = (z[0] - h[0], z[1] - h[1], wrap_scalar(z[2] - h[2]))
+    return y, (s00, s01, s02, s11, s12, s22), (c00, c01, c02, c10, c11, c12, c20, c21, c22)
+
+
+@jit_inline
+def pose_ukf_innovation(x, P, z, R, Wm, Wc, scale):
+    """The (y, S, Pxz) the UKF corrects with: the Kalman form while the points' heading spread
+    sqrt(scale P_thth) is below ``SHORTCUT_SPREAD``, the sigma-point form beyond it."""
+    if scale * P[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD:
+        return _kalman_innovation(x, P, z, R)
+    return _sigma_innovation(x, P, z, R, Wm, Wc, scale)
+
+
+@jit_inline
+def pose_kalman_update(x, P, z, R, gate):
+    """Kalman correction with the full pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
+
+    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T.
+    """
+    y, S, C = _kalman_innovation(x, P, z, R)
+    return _correct(x, P, y, S, C, gate)
+
+
+@jit_inline
+def pose_ukf_update(x, P, z, R, Wm, Wc, scale, gate):
+    """UKF correction (2.42-2.48) with the full pose measured, from ``pose_ukf_innovation``; returns (x, P, status)."""
+    y, S, C = pose_ukf_innovation(x, P, z, R, Wm, Wc, scale)
+    return _correct(x, P, y, S, C, gate)
+
+
+@jit_inline
+def _six(a, i):
+    return a[i], a[i + 1], a[i + 2], a[i + 3], a[i + 4], a[i + 5]
+
+
+@jit_inline
+def _seven(a, i):
+    return a[i], a[i + 1], a[i + 2], a[i + 3], a[i + 4], a[i + 5], a[i + 6]
+
+
+@jit_inline
+def predict(kind, p, x, P, v, w, dt):
+    """The prediction of a filter of this ``kind`` and parameters p with the command (v, w) over dt; (x, P, status)."""
+    if kind == UKF:
+        return pose_ukf_predict(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE])
+    if kind == EKF:
+        return pose_ekf_predict(x, P, v, w, dt, _six(p, Q6))
+    return x, P, 0
+
+
+@jit_inline
+def update(kind, p, x, P, z):
+    """The correction of a filter of this ``kind`` and parameters p with a whole measured pose z; (x, P,
+    status). With no filter the estimate is the measurement itself."""
+    if kind == UKF:
+        return pose_ukf_update(x, P, z, _six(p, R6), _seven(p, WM), _seven(p, WC), p[SCALE], p[GATES + 3])
+    if kind == EKF:
+        return pose_kalman_update(x, P, z, _six(p, R6), p[GATES + 3])
+    return z, P, USED
+
+
+def filter_params(Q=None, R=None, weights=NO_WEIGHTS, gates=(np.inf,) * 4, raise_on_repair=False):
+    """A filter's parameter vector in the slots above (Q and R as 3x3 matrices; zeros where not given)."""
+    p = np.zeros(PARAMS_SIZE)
+    if Q is not None:
+        p[Q6 : Q6 + 6] = sym6(Q)
+    if R is not None:
+        p[R6 : R6 + 6] = sym6(R)
+    Wm, Wc, scale = weights
+    p[WM : WM + 7], p[WC : WC + 7], p[SCALE] = Wm, Wc, scale
+    p[GATES : GATES + 4] = gates
+    p[RAISE] = float(raise_on_repair)
+    return p
+
+
+# ---- between tuples and arrays -----------------------------------------------------------------
+
+
+def sym6(A):
+    """The upper triangle (a00, a01, a02, a11, a12, a22) of a 3x3 matrix, as the kernels take it."""
+    A = np.asarray(A, dtype=float)
+    return (float(A[0, 0]), float(A[0, 1]), float(A[0, 2]), float(A[1, 1]), float(A[1, 2]), float(A[2, 2]))
+
+
+def weights7(W):
+    """Sigma-point weights as the 7-tuple the kernels take."""
+    return tuple(float(w) for w in W)
+
+
+@jit
+def _load(x, P, i):
+    """Robot i of batches x (runs, 3) and P (runs, 3, 3) as kernel tuples (P's upper triangle), P made
+    healthy for the kernels; and REPAIRED if it had to be."""
+    Pi, repaired = checked_covariance((P[i, 0, 0], P[i, 0, 1], P[i, 0, 2], P[i, 1, 1], P[i, 1, 2], P[i, 2, 2]))
+    return (x[i, 0], x[i, 1], x[i, 2]), Pi, repaired
+
+
+@jit
+def store(x_out, P_out, i, x, P):
+    """Write kernel tuples into row i of batches x (runs, 3) and P (runs, 3, 3)."""
+    x_out[i, 0], x_out[i, 1], x_out[i, 2] = x
+    p00, p01, p02, p11, p12, p22 = P
+    P_out[i, 0, 0], P_out[i, 0, 1], P_out[i, 0, 2] = p00, p01, p02
+    P_out[i, 1, 0], P_out[i, 1, 1], P_out[i, 1, 2] = p01, p11, p12
+    P_out[i, 2, 0], P_out[i, 2, 1], P_out[i, 2, 2] = p02, p12, p22
+
+
+# ---- batches of robots, for the filter objects -------------------------------------------------
+
+
+@jit
+def predict_batch(kind, p, x, P, u, dt):
+    """``predict`` over batches x (runs, 3), P (runs, 3, 3), u (runs, 2), P checked on the way in."""
+    x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
+    for i in range(x.shape[0]):
+        xi, Pi, repaired = _load(x, P, i)
+        xi, Pi, status[i] = predict(kind, p, xi, Pi, u[i, 0], u[i, 1], dt)
+        status[i] |= repaired
+        store(x_out, P_out, i, xi, Pi)
+    return x_out, P_out, status
+
+
+@jit
+def update_batch(kind, p, x, P, z):
+    """``update`` over batches x (runs, 3), P (runs, 3, 3), z (runs, 3), P checked on the way in."""
+    x_out, P_out, status = np.empty_like(x), np.empty_like(P), np.empty(x.shape[0], dtype=np.int8)
+    for i in range(x.shape[0]):
+        xi, Pi, repaired = _load(x, P, i)
+        xi, Pi, status[i] = update(kind, p, xi, Pi, (z[i, 0], z[i, 1], z[i, 2]))
+        status[i] |= repaired
+        store(x_out, P_out, i, xi, Pi)
+    return x_out, P_out, status
+
+
+@jit
+def innovation_batch(kind, p, x, P, z):
+    """Innovations y (runs, 3) and their covariances S (runs, 3, 3) that the update corrects with, the UKF's
+    (kind UKF) or the EKF's; P is checked first, as the update does. A NaN component of z gives NaN in y."""
+    y_out, S_out = np.empty_like(z), np.empty_like(P)
+    for i in range(x.shape[0]):
+        xi, Pi, _ = _load(x, P, i)
+        zi = (z[i, 0], z[i, 1], z[i, 2])
+        R = _six(p, R6)
+        if kind == UKF:
+            y, S, _ = pose_ukf_innovation(xi, Pi, zi, R, _seven(p, WM), _seven(p, WC), p[SCALE])
+        else:
+            y, S, _ = _kalman_innovation(xi, Pi, zi, R)
+        store(y_out, S_out, i, y, S)
+    return y_out, S_out

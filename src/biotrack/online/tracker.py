@@ -1,0 +1,222 @@
+"""The online API: one robot, one measurement at a time, for a real control loop.
+
+``Tracker.step(t, z)`` runs the same filter and controller kernels as ``simulate``: predict with the
+previous command over the time since the previous call, update with z, then command (v, w) from the
+error to the reference at t. Fed the measurements of a simulated run, it gives that run's commands.
+
+For components with a ``Spec`` (``sim.cycle.compiled_path``) a step is one call of the compiled
+cycle (``online.compiled.step``), the state held in a small array; other components go through their
+objects, in the same order (``cycle.estimate_objects``, then ``cycle.command_objects``).
+"""
+
+import math
+
+import numpy as np
+
+from ..checks import check_covariance, check_time_step
+from ..control.base import Controller
+from ..control.limits import CommandLimits
+from ..estimation import NoFilter
+from ..estimation.base import Filter
+from ..estimation.health import REPAIRED, StepStatus, check_bad_covariance
+from ..references import SPEED_MESSAGE, Reference
+from ..scenario import Scenario, load_scenario
+from ..sim import cycle
+from . import compiled as online
+
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _time(t):
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise ValueError(f"t must be a finite time in seconds, got {t!r}") from None
+    if not math.isfinite(t):
+        raise ValueError(f"t must be finite, got {t!r}")
+    return t
+
+
+def _pose(z):
+    """z as a new float64 array of shape (3,)."""
+    try:
+        z = np.array(z, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"z must be a pose (x, y, theta) of three numbers, got {z!r}") from None
+    if z.shape != (3,):
+        raise ValueError(f"z must be a pose (x, y, theta) of shape (3,), got shape {z.shape}")
+    return z
+
+
+class Tracker:
+    """Filter and controller for one robot; ``estimate`` and ``covariance`` hold the filter's state.
+
+    ``dt`` is the nominal control period (s): the controller's internal states (the shunting neuron)
+    integrate over it, while the filter predicts over the time that actually passed between calls.
+    ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
+    ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
+    covariance of that estimate. The components are fixed at construction (``compiled`` says
+    whether the step is the compiled cycle).
+    """
+
+    def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
+                 limits: "CommandLimits | None" = None, seed: int = 0):
+        self._dt = check_time_step(dt)
+        self._seed = seed
+        self._reference = reference
+        self._controller = controller
+        self._limits = limits if limits is not None else CommandLimits()
+        self._filter = filter if filter is not None else NoFilter()
+        if P0 is None:  # the filter starts from the first measurement, so from its covariance
+            P0 = getattr(self._filter, "R", None)
+        self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
+        self._compiled = cycle.compiled_path(controller, self._filter, reference=reference)
+        if self._compiled:
+            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits)
+        self.reset()
+
+    @classmethod
+    def from_scenario(cls, scenario: "Scenario | str") -> "Tracker":
+        """A tracker with the scenario's reference, controller, filter and initial covariance."""
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed)
+
+    dt = property(lambda self: self._dt, doc="The nominal control period (s).")
+    seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
+    reference = property(lambda self: self._reference, doc="The reference path.")
+    controller = property(lambda self: self._controller, doc="The tracking controller.")
+    filter = property(lambda self: self._filter, doc="The filter (``NoFilter``: the controller sees z).")
+    limits = property(lambda self: self._limits, doc="The ``CommandLimits`` the commands are held to.")
+
+    @property
+    def compiled(self):
+        """True when ``step`` is one call of the compiled cycle (``cycle.compiled_path`` holds for the components)."""
+        return self._compiled
+
+    def reset(self):
+        """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
+        if self._compiled:
+            self._s = online.initial_state()
+            return
+        self._belief = None  # the filter's FilterState
+        self._t = None
+        self._u = None
+        self._state = self._controller.initial_state(1)
+        self._status = None
+        self._stopped = False
+
+    @property
+    def stopped(self):
+        """True when the last ``step`` commanded an emergency stop because the estimate was not finite."""
+        return bool(self._s[online.STOPPED]) if self._compiled else self._stopped
+
+    @property
+    def status(self):
+        """The ``StepStatus`` of the last step (None before the first)."""
+        if self._compiled:
+            code = int(self._s[online.STATUS])
+            return None if code < 0 else StepStatus(code)
+        return self._status
+
+    @property
+    def estimate(self):
+        """The filter's pose estimate (x, y, theta), or None before the first step."""
+        if self._compiled:
+            s = self._s
+            return s[online.X : online.X + 3].copy() if s[online.STARTED] else None
+        return None if self._belief is None else self._belief.x[0].copy()
+
+    @property
+    def covariance(self):
+        """The estimate's covariance (3, 3); ``P0`` before the first step and after a stop."""
+        if self._compiled:
+            s = self._s
+            if not s[online.STARTED]:
+                return self._P0.copy()
+            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
+            return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+        return self._P0.copy() if self._belief is None else self._belief.P[0].copy()
+
+    def step(self, t: float, z) -> "tuple[float, float]":
+        """Filter the measurement z = (x, y, theta) taken at time t (s) and return the command (v, w).
+
+        A NaN or infinite component of z is left out of the update (an all-NaN z: predict only), as in
+        ``simulate``; ``status`` tells what was done. Until the first whole pose arrives, the
+        command is (0, 0). The command is held to the tracker's ``limits`` (against the previous
+        command, from rest at the first step). Should the estimate (or the command) ever not be
+        finite, the command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from
+        the next whole measurement. t must increase from one step to the next.
+        """
+        if not self._compiled:
+            return self._step_objects(t, z)
+        kind = type(z)
+        try:  # the two entry points take t and the pose as floats, converted by numba: no Python copies
+            if kind is np.ndarray:
+                if z.dtype is not _FLOAT64:  # float32, integers, ...: the kernel takes float64
+                    z = _pose(z)
+                v, w, code = online.step(self._s, self._constants, t, z)
+            elif (kind is list or kind is tuple) and len(z) == 3:
+                v, w, code = online.step_components(self._s, self._constants, t, *z)
+            else:
+                raise TypeError
+        except (TypeError, ValueError, OverflowError):  # t or z of another kind: convert (or refuse) them
+            t, z = _time(t), _pose(z)
+            v, w, code = online.step(self._s, self._constants, t, z)
+        if code:
+            return self._finish(code, t, z, v, w)
+        return v, w
+
+    def _finish(self, code, t, z, v, w):
+        """What a compiled step asked for: an error to raise (the step changed nothing) or warnings."""
+        if code >= online.TIME_NOT_FINITE:
+            self._refuse(code, t, z)
+        for flag, where in ((online.WARN_PREDICT, "filter predict"), (online.WARN_UPDATE, "filter update")):
+            if code & flag:
+                check_bad_covariance(np.array([REPAIRED]), "repair", where)
+        return v, w
+
+    def _refuse(self, code, t, z):
+        if code == online.TIME_NOT_FINITE:
+            _time(t)
+        if code == online.NOT_A_POSE:
+            _pose(z)
+        if code == online.TIME_NOT_INCREASING:
+            raise ValueError(f"t must increase from one step to the next (dt = {float(t) - float(self._s[online.TIME])!r} s)")
+        if code == online.STEP_NOT_FINITE:
+            check_time_step(float(t) - float(self._s[online.TIME]))
+        if code == online.PATH_AT_REST:
+            raise ValueError(SPEED_MESSAGE)
+        check_bad_covariance(np.array([REPAIRED]), "raise", "filter predict" if code == online.RAISE_PREDICT else "filter update")
+
+    def _step_objects(self, t, z):
+        """``step`` through the component objects (any filter, controller and reference)."""
+        t, z = _time(t), _pose(z)
+        if self._t is not None:
+            dt = t - self._t
+            if not dt > 0:
+                raise ValueError(f"t must increase from one step to the next (dt = {dt!r} s)")
+            check_time_step(dt)
+        if self._belief is None:
+            if not np.all(np.isfinite(z)):  # nothing to start from: stay at rest until a whole pose arrives
+                self._status = StepStatus.MISSING
+                return 0.0, 0.0
+            self._belief = self._filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
+            self._status = StepStatus.USED
+        else:
+            belief = cycle.estimate_objects(self._filter, self._belief, self._u, t - self._t, z[None])
+            self._belief, self._status = belief, StepStatus(int(belief.status[0]))
+        elapsed = self.dt if self._t is None else t - self._t
+        self._t = t
+        self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
+        if not self._stopped:
+            previous = np.zeros((1, 2)) if self._u is None else self._u
+            ref = self._reference.sample(np.array([t]))
+            v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt, elapsed)
+            self._stopped = not (math.isfinite(v[0]) and math.isfinite(w[0]) and np.all(np.isfinite(state)))
+        if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
+            self._belief = None
+            self._u = np.zeros((1, 2))
+            return 0.0, 0.0
+        self._state = state
+        self._u = np.array([[v[0], w[0]]])
+        return float(v[0]), float(w[0])

@@ -1,0 +1,22 @@
+"""The built-in plants as the compiled cycle runs them: one dispatch on the plant's kind code.
+
+A plant's state is a float64 vector per run (``state_size`` of them) that its kernels update in place;
+its first three entries are the pose the sensor reads. A new plant adds its kernels and one branch
+to each function here.
+"""
+
+from .._jit import jit_inline
+from . import kinematic
+
+
+@jit_inline
+def start(kind, p, state, pose):
+    """The plant's state at the start pose (written into ``state``); returns the pose."""
+    state[0], state[1], state[2] = pose
+    return pose
+
+
+@jit_inline
+def step(kind, p, state, k, v, w, dt):
+    """Step k of the plant under the command (v, w) over dt (``state`` updated); returns the new pose."""
+    return kinematic.kinematic_step(p, state, k, v, w, dt)

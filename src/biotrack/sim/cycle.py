@@ -1,0 +1,391 @@
+"""One step of the closed loop of Fig. 3.1 for one robot, written once.
+
+The step is: law -> command limits -> plant -> sensor (noise, faults) -> filter predict and update.
+It is written here in three compiled halves, each the one copy of what it does:
+
+- ``command``: the body-frame error (2.55) of the estimate against the reference, conditioned as every
+  law takes it (``condition_error``), the soft start (3.11) on the feed-forward, the law (by its kind,
+  ``control.compiled.law``) and the limits (``limit_command``);
+- ``world_start`` / ``world_step``: the true robot (the plant, by its kind, ``plants.compiled``) with
+  its process noise lambda (3.13), and the sensor z = p + mu (3.14) with the sensor faults
+  (``plants.faults.inject``); the run's draws come from its own numpy-equal streams (``noise.pcg64``);
+- ``estimate``: the filter's predict with the command sent and its update with the measurement.
+
+The batch loop (``sim.batch``) runs command -> world_step -> estimate for each step of a run; the
+online tracker (``online``) runs estimate -> command for each measurement it is given. Components of
+the user's own run through the same order at the object level (``command_objects``,
+``estimate_objects``), called by ``simulate``'s loop over steps and by ``Tracker``'s object path; the
+plant and the sensor are then stepped by ``world_steps`` over the runs. ``compiled_path`` is the one
+predicate that says which path runs.
+
+Arguments follow one order everywhere: time, state, input, step (``docs/architecture.md``).
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .._jit import jit, jit_inline
+from ..control.base import condition_error
+from ..control.compiled import law
+from ..control.limits import limit_command
+from ..estimation import _pose_kernels as pose
+from ..estimation.base import hold_unmeasured
+from ..estimation.ekf import ekf_update
+from ..estimation.health import MISSING
+from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half at the object level, beside command_objects)
+from ..estimation.ukf import ukf_update
+from ..geometry import wrap_scalar
+from ..noise.pcg64 import chisquare, run_state, standard_normal
+from ..plants import compiled as plants
+from ..plants.faults import ACTIVE, STUCK_SOURCE, fault_streams, inject
+from ..robot import body_error
+from ..specs import spec_of
+
+# ---- the world: slots of the noise's parameter vector --------------------------------------------
+L_Q, L_R, PROCESS_DOF, MEASUREMENT_DOF, START, START_STD, ESTIMATE_OFFSET = 0, 9, 18, 19, 20, 23, 26
+"""Square roots of Q and R (row-major 3x3 each, ``noise.covariance_sqrt``), the degrees of freedom of
+heavy-tailed process and measurement noise (0: Gaussian), the start pose, its per-run spread (std) and
+the offset of the filter's first estimate."""
+NOISE_SIZE = 29
+START_STREAM, PROCESS_TAIL_STREAM, MEASUREMENT_TAIL_STREAM = 1, 2, 3
+"""A run's streams beside its Gaussian noise (stream 0) and its faults (``plants.faults.FAULT_STREAM``)."""
+
+
+class World(NamedTuple):
+    """The plant and the sensor as the compiled cycle takes them."""
+
+    plant_kind: int
+    plant: np.ndarray  # the plant's parameters (its module's slots)
+    noise: np.ndarray  # the slots above
+    faults: np.ndarray  # ``plants.faults`` slots
+    state_size: int  # floats of plant state per run
+    measurements: int  # z_0 .. z_steps: the count of each kind of fault draw a run makes
+
+
+def world(sc, plant=None):
+    """The ``World`` of a scenario with its plant, or with ``plant`` given (of the user's own: the
+    world then holds its noise and sensor only, and the plant steps through its object)."""
+    from ..noise.streams import covariance_sqrt
+
+    plant = sc.plant if plant is None else plant
+    s = spec_of(plant)
+    kind, params, size = (s.kind, s.params, int(plant.state_size)) if s is not None else (-1, np.zeros(0), 0)
+    noise = np.concatenate([covariance_sqrt(sc.noise.Q_matrix).ravel(), covariance_sqrt(sc.noise.R_matrix).ravel(),
+                            sc.disturbance.noise_params[:2], sc.start, sc.disturbance.noise_params[2:]])
+    return World(kind, params, noise, sc.faults.params(sc.dt), size, sc.steps + 1)
+
+
+@jit_inline
+def _scaled(n, slot, d0, d1, d2):
+    """L d for the row-major 3x3 L at n[slot:], each component 0 + d0 L_j0 + d1 L_j1 + d2 L_j2 in that order."""
+    return (
+        0.0 + d0 * n[slot] + d1 * n[slot + 1] + d2 * n[slot + 2],
+        0.0 + d0 * n[slot + 3] + d1 * n[slot + 4] + d2 * n[slot + 5],
+        0.0 + d0 * n[slot + 6] + d1 * n[slot + 7] + d2 * n[slot + 8],
+    )
+
+
+@jit_inline
+def _tail_scale(g, dof):
+    """sqrt((nu - 2) / chi2_nu): a unit Gaussian vector times it is a unit-covariance Student-t vector."""
+    c, g = chisquare(g, dof)
+    return math.sqrt((dof - 2.0) / c), g
+
+
+@jit_inline
+def _draw(n, gens):
+    """One row of the run's draws: process noise lambda (3), then measurement noise mu (3), scaled by
+    the square roots of Q and R, each heavy-tailed when its degrees of freedom are given."""
+    g, g_process, g_measurement, faults = gens
+    d0, g = standard_normal(g)
+    d1, g = standard_normal(g)
+    d2, g = standard_normal(g)
+    e0, g = standard_normal(g)
+    e1, g = standard_normal(g)
+    e2, g = standard_normal(g)
+    if n[PROCESS_DOF] > 0.0:
+        s, g_process = _tail_scale(g_process, n[PROCESS_DOF])
+        d0, d1, d2 = d0 * s, d1 * s, d2 * s
+    if n[MEASUREMENT_DOF] > 0.0:
+        s, g_measurement = _tail_scale(g_measurement, n[MEASUREMENT_DOF])
+        e0, e1, e2 = e0 * s, e1 * s, e2 * s
+    return _scaled(n, L_Q, d0, d1, d2), _scaled(n, L_R, e0, e1, e2), (g, g_process, g_measurement, faults)
+
+
+@jit_inline
+def _add_noise(p, noise):
+    return p[0] + noise[0], p[1] + noise[1], wrap_scalar(p[2] + noise[2])
+
+
+@jit_inline
+def start_pose(W, words, run):
+    """Run ``run``'s start pose: the scenario's, spread by ``start_std`` from the run's own stream."""
+    n = W.noise
+    x, y, theta = n[START], n[START + 1], n[START + 2]
+    if n[START_STD] > 0.0 or n[START_STD + 1] > 0.0 or n[START_STD + 2] > 0.0:
+        g = run_state(words, run, START_STREAM)
+        s0, g = standard_normal(g)
+        s1, g = standard_normal(g)
+        s2, g = standard_normal(g)
+        x, y, theta = x + n[START_STD] * s0, y + n[START_STD + 1] * s1, wrap_scalar(theta + n[START_STD + 2] * s2)
+    return x, y, theta
+
+
+@jit_inline
+def first_reading(W, words, run, p):
+    """The sensor's first reading z_0 of the pose p (no fault touches it: it starts the filter) and the
+    filter's first estimate (z_0, off by ``estimate_offset``).
+
+    Returns (z0, x0, lam, gens, held): ``lam`` the process noise of step 0, ``gens`` the run's
+    generators, ``held`` the reading a stuck sensor would repeat (z0 until a later one is due).
+    """
+    n = W.noise
+    g = run_state(words, run)
+    g_process = run_state(words, run, PROCESS_TAIL_STREAM) if n[PROCESS_DOF] > 0.0 else g
+    g_measurement = run_state(words, run, MEASUREMENT_TAIL_STREAM) if n[MEASUREMENT_DOF] > 0.0 else g
+    faults = (g, g, g)
+    if W.faults[ACTIVE] != 0.0:
+        faults = fault_streams(words, run, W.measurements)
+    lam, mu, gens = _draw(n, (g, g_process, g_measurement, faults))
+    z = _add_noise(p, mu)
+    if W.faults[ACTIVE] != 0.0:  # the faults' draws of measurement 0, which they leave alone
+        _, _, faults = inject(W.faults, -math.inf, z, mu, gens[3], z)
+        gens = (gens[0], gens[1], gens[2], faults)
+    x0 = z
+    if n[ESTIMATE_OFFSET] != 0.0 or n[ESTIMATE_OFFSET + 1] != 0.0 or n[ESTIMATE_OFFSET + 2] != 0.0:
+        x0 = (z[0] + n[ESTIMATE_OFFSET], z[1] + n[ESTIMATE_OFFSET + 1], wrap_scalar(z[2] + n[ESTIMATE_OFFSET + 2]))
+    return z, x0, lam, gens, z
+
+
+@jit_inline
+def world_start(W, words, run, state):
+    """Run ``run``'s start: the plant's state at the start pose (written into ``state``) and its first
+    reading; returns (pose, z0, x0, lam, gens, held) (``first_reading``)."""
+    p = plants.start(W.plant_kind, W.plant, state, start_pose(W, words, run))
+    z, x0, lam, gens, held = first_reading(W, words, run, p)
+    return p, z, x0, lam, gens, held
+
+
+@jit_inline
+def sense(W, k, t_next, p, gens, held):
+    """The sensor's reading of pose p at step k + 1 (time t_next) with the run's next draws and the
+    faults. Returns (z, fault flags, the next process noise lam, gens, held)."""
+    lam, mu, gens = _draw(W.noise, gens)
+    flags = 0
+    if W.faults[ACTIVE] == 0.0:
+        z = _add_noise(p, mu)
+    else:
+        z, flags, faults = inject(W.faults, t_next, p, mu, gens[3], held)
+        gens = (gens[0], gens[1], gens[2], faults)
+        if k + 1 == W.faults[STUCK_SOURCE]:
+            held = z
+    return z, flags, lam, gens, held
+
+
+@jit_inline
+def world_step(W, k, t_next, state, v, w, dt, lam, gens, held):
+    """Step k of the world: the plant moves under (v, w) and takes the process noise lam; the sensor
+    reads the new pose (``sense``). Returns (pose, z, fault flags, the next lam, gens, held)."""
+    p = _add_noise(plants.step(W.plant_kind, W.plant, state, k, v, w, dt), lam)
+    state[0], state[1], state[2] = p  # the process noise moves the plant's pose (3.13)
+    z, flags, lam, gens, held = sense(W, k, t_next, p, gens, held)
+    return p, z, flags, lam, gens, held
+
+
+# ---- the controller's half --------------------------------------------------------------------
+
+
+@jit_inline
+def command(law_kind, law_params, ref, x, v_d, w_d, ramp, law_state, u_prev, bounds, dt, elapsed):
+    """The command (v, w) and the law's new state from the estimate x against the reference pose ref.
+
+    The body-frame error (2.55), conditioned (``condition_error``), into the law with the feed-forward
+    scaled by the soft start's ``ramp`` (3.11); then held to ``bounds`` (v_max, w_max, dv_max, dw_max)
+    against the previous command ``u_prev`` over the ``elapsed`` time. ``dt`` is the law's own step.
+    """
+    e_X, e_Y, e_theta = body_error(ref[0], ref[1], ref[2], x[0], x[1], x[2])
+    e_X, e_Y, e_theta = condition_error(e_X, e_Y, e_theta)
+    v, w, law_state = law(law_kind, law_params, e_X, e_Y, e_theta, v_d * ramp, w_d * ramp, law_state, dt)
+    if not (math.isfinite(v) and math.isfinite(w)):  # left as it is: the caller stops the robot
+        return v, w, law_state
+    v = limit_command(v, u_prev[0], bounds[0], bounds[2], elapsed)
+    w = limit_command(w, u_prev[1], bounds[1], bounds[3], elapsed)
+    return v, w, law_state
+
+
+# ---- the filter's half ------------------------------------------------------------------------
+
+
+@jit
+def _corrected_with_gaps(kind, p, x, P, z):
+    """The correction from the finite components of z alone (some, not all): the general kernels of the
+    filters with the pose model's h and H, as the filter objects; without a filter, z where it is finite."""
+    xa = np.array([x[0], x[1], x[2]])
+    za = np.array([z[0], z[1], z[2]])
+    if kind == pose.NO_FILTER:
+        xa, updated = hold_unmeasured(xa, za)
+        return (xa[0], xa[1], xa[2]), P, updated
+    p00, p01, p02, p11, p12, p22 = P
+    Pa = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+    r00, r01, r02, r11, r12, r22 = p[pose.R6 : pose.R6 + 6]
+    R = np.array([[r00, r01, r02], [r01, r11, r12], [r02, r12, r22]])
+    gates, params = p[pose.GATES : pose.GATES + 4].copy(), np.zeros(0)
+    angles = np.array([False, False, True])  # the pose model's (``geometry.POSE_ANGLES``)
+    if kind == pose.UKF:
+        Wm, Wc = p[pose.WM : pose.WM + 7].copy(), p[pose.WC : pose.WC + 7].copy()
+        xa, Pa, updated = ukf_update(xa, Pa, za, None, params, R, Wm, Wc, p[pose.SCALE], angles, angles, gates)
+    else:
+        xa, Pa, updated = ekf_update(xa, Pa, za, None, None, params, R, angles, angles, gates)
+    return (xa[0], xa[1], xa[2]), (Pa[0, 0], Pa[0, 1], Pa[0, 2], Pa[1, 1], Pa[1, 2], Pa[2, 2]), updated
+
+
+@jit_inline
+def correct(kind, p, x, P, z):
+    """The filter's update with the measured pose z: a whole pose by the pose kernels, one with no finite
+    component skipped (MISSING), one with some by the general kernels; (x, P, status)."""
+    finite = (z[0] == z[0] and abs(z[0]) < math.inf, z[1] == z[1] and abs(z[1]) < math.inf, z[2] == z[2] and abs(z[2]) < math.inf)
+    if finite[0] and finite[1] and finite[2]:
+        return pose.update(kind, p, x, P, z)
+    if not (finite[0] or finite[1] or finite[2]):
+        return x, P, MISSING
+    return _corrected_with_gaps(kind, p, x, P, z)
+
+
+@jit_inline
+def estimate(kind, p, x, P, v, w, dt, z):
+    """The filter's step after the plant moved with (v, w) over dt and the sensor read z (3.14):
+    predict with the command, correct with the measurement; returns the new (x, P, status)."""
+    x, P, predicted = pose.predict(kind, p, x, P, v, w, dt)
+    x, P, corrected = correct(kind, p, x, P, z)
+    return x, P, predicted | corrected
+
+
+# ---- the object level: components of the user's own ---------------------------------------------
+
+
+def compiled_path(controller, filt, plant=None, reference=None):
+    """True when every component has a ``Spec`` (the compiled cycle runs it), else the object path runs.
+
+    The one predicate for ``simulate``, ``simulate_metrics`` and ``Tracker`` (which passes its
+    reference, whose kernel it needs, and no plant).
+    """
+    if spec_of(controller) is None or spec_of(filt) is None:
+        return False
+    if plant is not None and spec_of(plant) is None:
+        return False
+    return reference is None or reference.kernel_params is not None
+
+
+def command_objects(controller, limits, t, ref, x, state, u_prev, dt, elapsed):
+    """``command`` through the objects, batched over runs: ``controller.command`` from the body-frame
+    error of the estimates x (runs, 3) against the reference (``ReferenceSample`` of one time), then the
+    limits against the previous commands u_prev (runs, 2) over ``elapsed``; returns (v, w, new state)."""
+    from ..robot import tracking_error
+
+    v, w, state = controller.command(t, tracking_error(ref.pose, x), ref.v_d, ref.w_d, state, dt)
+    if limits.active:
+        v, w = limits.apply(v, w, u_prev[:, 0], u_prev[:, 1], elapsed)
+    return np.asarray(v, dtype=float), np.asarray(w, dtype=float), state
+
+
+@jit_inline
+def _put_gens(gens, i, g):
+    a, b, c, (d, e, f) = g
+    gens[i, 0, 0], gens[i, 0, 1], gens[i, 0, 2], gens[i, 0, 3] = a
+    gens[i, 1, 0], gens[i, 1, 1], gens[i, 1, 2], gens[i, 1, 3] = b
+    gens[i, 2, 0], gens[i, 2, 1], gens[i, 2, 2], gens[i, 2, 3] = c
+    gens[i, 3, 0], gens[i, 3, 1], gens[i, 3, 2], gens[i, 3, 3] = d
+    gens[i, 4, 0], gens[i, 4, 1], gens[i, 4, 2], gens[i, 4, 3] = e
+    gens[i, 5, 0], gens[i, 5, 1], gens[i, 5, 2], gens[i, 5, 3] = f
+
+
+@jit_inline
+def _gen(gens, i, j):
+    return gens[i, j, 0], gens[i, j, 1], gens[i, j, 2], gens[i, j, 3]
+
+
+@jit_inline
+def _take_gens(gens, i):
+    return _gen(gens, i, 0), _gen(gens, i, 1), _gen(gens, i, 2), (_gen(gens, i, 3), _gen(gens, i, 4), _gen(gens, i, 5))
+
+
+@jit_inline
+def _put3(a, i, t):
+    a[i, 0], a[i, 1], a[i, 2] = t
+
+
+@jit
+def world_starts(W, words, run_ids, states, gens, held):
+    """``world_start`` for each run, writing the plant states (runs, size), generators (runs, 6, 4) and
+    held readings (runs, 3); returns (poses, z0, x0, lam), each (runs, 3)."""
+    n = run_ids.size
+    poses, z0, x0, lam = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    for i in range(n):
+        p, z, x, noise, g, h = world_start(W, words, run_ids[i], states[i])
+        _put3(poses, i, p)
+        _put3(z0, i, z)
+        _put3(x0, i, x)
+        _put3(lam, i, noise)
+        _put3(held, i, h)
+        _put_gens(gens, i, g)
+    return poses, z0, x0, lam
+
+
+@jit
+def world_steps(W, k, t_next, states, v, w, dt, lam, gens, held):
+    """``world_step`` for each run, the states, lam, generators and held readings updated in place;
+    returns (poses, z, fault flags) of the new time."""
+    n = v.size
+    poses, z, flags = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int8)
+    for i in range(n):
+        p, zi, f, noise, g, h = world_step(W, k, t_next, states[i], v[i], w[i], dt, (lam[i, 0], lam[i, 1], lam[i, 2]),
+                                       _take_gens(gens, i), (held[i, 0], held[i, 1], held[i, 2]))
+        _put3(poses, i, p)
+        _put3(z, i, zi)
+        _put3(lam, i, noise)
+        _put3(held, i, h)
+        flags[i] = f
+        _put_gens(gens, i, g)
+    return poses, z, flags
+
+
+@jit
+def start_poses(W, words, run_ids):
+    """``start_pose`` of each run (runs, 3), for a plant of the user's own."""
+    poses = np.empty((run_ids.size, 3))
+    for i in range(run_ids.size):
+        _put3(poses, i, start_pose(W, words, run_ids[i]))
+    return poses
+
+
+@jit
+def first_readings(W, words, run_ids, poses, gens, held):
+    """``first_reading`` of each run's pose (runs, 3), writing the generators and held readings;
+    returns (z0, x0), each (runs, 3)."""
+    n = run_ids.size
+    z0, x0 = np.empty((n, 3)), np.empty((n, 3))
+    for i in range(n):
+        z, x, _, g, h = first_reading(W, words, run_ids[i], (poses[i, 0], poses[i, 1], poses[i, 2]))
+        _put3(z0, i, z)
+        _put3(x0, i, x)
+        _put3(held, i, h)
+        _put_gens(gens, i, g)
+    return z0, x0
+
+
+@jit
+def readings(W, k, t_next, poses, gens, held):
+    """``sense`` of each run's pose (runs, 3) at step k + 1, the generators and held readings updated in
+    place; returns (z, fault flags). The process noise drawn is not added: a plant of the user's own is
+    its own truth."""
+    n = poses.shape[0]
+    z, flags = np.empty((n, 3)), np.empty(n, dtype=np.int8)
+    for i in range(n):
+        zi, f, _, g, h = sense(W, k, t_next, (poses[i, 0], poses[i, 1], poses[i, 2]), _take_gens(gens, i), (held[i, 0], held[i, 1], held[i, 2]))
+        _put3(z, i, zi)
+        _put3(held, i, h)
+        flags[i] = f
+        _put_gens(gens, i, g)
+    return z, flags

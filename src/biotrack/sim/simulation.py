@@ -1,0 +1,191 @@
+"""The closed loop of Fig. 3.1, batched over runs: ``simulate`` and ``simulate_metrics``.
+
+At each step k: the controller sees the error between the reference P_d(t_k) and the estimate (or the
+raw measurement without a filter) and commands (v_k, w_k); the plant moves and takes process noise
+lambda_k (3.13); the sensor reads z_{k+1} = p_{k+1} + mu_{k+1} (3.14), with any sensor fault; the
+filter predicts with (v_k, w_k) and updates with z_{k+1}. The filter starts from the first measurement
+z_0 with covariance P0. Each step's ``StepStatus`` (what the filter did with z_{k+1}) is recorded.
+
+That step is ``sim.cycle``'s, written once. When every component has a ``Spec`` (the built-in ones)
+the compiled loop (``sim.batch``) runs it whole; otherwise the loop over steps below runs it through
+the objects (``cycle.command_objects``, ``cycle.estimate_objects``), the plant and the sensor still
+stepped by the compiled world (``cycle.world_steps``), so both paths give the same numbers.
+"""
+
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..analysis.metrics import Metrics
+from ..analysis.results import SimResult
+from ..control import check_controller
+from ..estimation.health import REPAIRED, StepStatus, check_bad_covariance
+from ..noise.pcg64 import seed_words
+from ..plants.protocol import check_plant
+from ..scenario import Scenario, load_scenario
+from ..specs import spec_of
+from . import batch, cycle, streaming
+
+if TYPE_CHECKING:
+    from ..control import Controller
+    from ..estimation import Filter
+    from ..plants.protocol import Plant
+
+
+def _run_ids(runs):
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 1:
+            raise ValueError(f"runs must be >= 1, got {runs}")
+        return np.arange(runs)
+    ids = np.asarray(runs)
+    if ids.ndim != 1 or ids.size == 0 or not np.issubdtype(ids.dtype, np.integer) or np.any(ids < 0):
+        raise ValueError(f"runs must be a count >= 1 or a list of run indices >= 0, got {runs!r}")
+    return ids
+
+
+def _setup(scenario, runs, seed):
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    ids = _run_ids(runs)
+    seed = sc.seed if seed is None else seed
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return sc, ids, seed
+
+
+def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int]" = 1, seed: "int | None" = None, *,
+             controller: "Controller | None" = None, filter: "Filter | None" = None, plant: "Plant | None" = None) -> SimResult:
+    """Simulate a scenario (a ``Scenario``, a shipped name or a file) for a batch of runs.
+
+    ``runs`` is a count or a list of run indices: run i gives the same numbers alone as in any batch.
+    ``seed`` defaults to the scenario's seed. Every signal of every step is kept; ``simulate_metrics``
+    keeps the metrics only, for many runs. The built-in components run in the compiled loop
+    (``biotrack.sim.batch``), any other through the loop over steps below, which calls the components'
+    batch methods. ``controller``, ``filter`` and ``plant`` replace the scenario's own with objects of
+    your own (``docs/extending.md``, ``biotrack.plants.protocol``); the controller is checked first.
+    """
+    sc, ids, seed = _setup(scenario, runs, seed)
+    steps, dt = sc.steps, sc.dt
+    time = np.arange(steps + 1) * dt
+    ref = sc.reference.sample(time)
+    controller = sc.controller.build() if controller is None else check_controller(controller)
+    filt = sc.filter.build(sc.noise) if filter is None else filter
+    plant = sc.plant if plant is None else check_plant(plant)
+    if cycle.compiled_path(controller, filt, plant):
+        hist = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
+        _check_covariances(filt, hist[7])
+        return _result(sc, seed, ids, time, ref, controller, hist, {})
+    hist, signals = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
+    return _result(sc, seed, ids, time, ref, controller, hist, signals)
+
+
+def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
+    """The loop over steps through the objects; the histories as ``batch.run_batch`` gives them, and the
+    plant's signals. A plant with a ``Spec`` is stepped with the sensor by the compiled world, one of
+    the user's own through its methods, the sensor reading its pose."""
+    n, steps, dt = ids.size, sc.steps, sc.dt
+    W = cycle.world(sc, plant)
+    compiled_plant = spec_of(plant) is not None
+    pose = np.empty((n, steps + 1, 3))
+    meas = np.empty_like(pose)
+    est = np.empty_like(pose)
+    cov = np.empty((n, steps + 1, 3, 3))
+    v = np.empty((n, steps))
+    w = np.empty((n, steps))
+    v_s = np.empty((n, steps)) if "v_s" in controller.state_names else np.empty((0, 0))
+    status = np.empty((n, steps + 1), dtype=np.int8)
+    injected = np.zeros((n, steps + 1) if sc.faults.active else (0, 0), dtype=np.int8)
+
+    words, run_ids = seed_words(seed), np.ascontiguousarray(ids, dtype=np.int64)
+    states, gens, held = np.empty((n, W.state_size)), np.empty((n, 6, 4), dtype=np.uint64), np.empty((n, 3))
+    signals = {name: np.empty((n, steps)) for name in plant.signals}
+    if compiled_plant:
+        pose[:, 0], meas[:, 0], x0, lam = cycle.world_starts(W, words, run_ids, states, gens, held)
+    else:
+        states = plant.start(0.0, cycle.start_poses(W, words, run_ids), seed, ids)
+        pose[:, 0] = _poses(plant, states, n)
+        meas[:, 0], x0 = cycle.first_readings(W, words, run_ids, pose[:, 0], gens, held)
+    P0 = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3))
+    belief = filt.start(x0, P0, seed=seed, runs=ids)
+    est[:, 0], cov[:, 0], status[:, 0] = belief.x, belief.P, StepStatus.USED
+    state = controller.initial_state(n)
+    u = np.zeros((n, 2))  # the previous command: the robot is at rest before the first
+    for k in range(steps):
+        step_ref = ref._replace(pose=ref.pose[k], v_d=ref.v_d[k], w_d=ref.w_d[k])
+        v[:, k], w[:, k], state = cycle.command_objects(controller, sc.limits, time[k], step_ref, belief.x, state, u, dt, dt)
+        if v_s.size:
+            v_s[:, k] = state[:, controller.state_names.index("v_s")]
+        u = np.stack([v[:, k], w[:, k]], axis=1)
+        if compiled_plant:
+            pose[:, k + 1], meas[:, k + 1], flags = cycle.world_steps(W, k, time[k + 1], states, v[:, k], w[:, k], dt, lam, gens, held)
+        else:
+            states = plant.step(time[k], states, u, dt)
+            pose[:, k + 1] = _poses(plant, states, n)
+            meas[:, k + 1], flags = cycle.readings(W, k, time[k + 1], pose[:, k + 1], gens, held)
+            for name, values in plant.record(states).items():
+                signals[name][:, k] = values
+        if injected.size:
+            injected[:, k + 1] = flags
+        belief = cycle.estimate_objects(filt, belief, u, dt, meas[:, k + 1])
+        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status
+    return (pose, meas, est, cov, v, w, v_s, status, injected), signals
+
+
+def _poses(plant, state, runs):
+    """The plant's poses (runs, 3), checked: a plant of the user's own must give finite poses of that shape."""
+    poses = np.asarray(plant.pose(state), dtype=float)
+    if poses.shape != (runs, 3) or not np.all(np.isfinite(poses)):
+        raise ValueError(f"plant {type(plant).__name__}: pose(state) must give finite poses of shape ({runs}, 3), got shape {poses.shape}")
+    return poses
+
+
+def _check_covariances(filt, status):
+    """Warn (or raise, as the filter says) when a compiled run repaired a covariance (the objects do it as they step)."""
+    if np.any(status & REPAIRED):
+        check_bad_covariance(status, getattr(filt, "on_bad_covariance", "repair"), "filter")
+
+
+def _result(sc, seed, ids, time, ref, controller, histories, signals):
+    pose, meas, est, cov, v, w, v_s, status, injected = histories
+    return SimResult(
+        scenario=sc.to_dict(),
+        seed=int(seed),
+        run_ids=ids,
+        time=time,
+        reference=ref.pose,
+        v_d=ref.v_d,
+        w_d=ref.w_d,
+        true_pose=pose,
+        measurement=meas,
+        estimate=est,
+        covariance=cov,
+        v=v,
+        w=w,
+        wheel_speeds=np.stack(sc.robot.drive.wheel_speeds(v, w), axis=-1),
+        v_s=v_s if "v_s" in controller.state_names else None,
+        measurement_status=status,
+        injected_faults=injected if sc.faults.active else None,
+        plant_signals=signals,
+    )
+
+
+def simulate_metrics(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int]" = 1, seed: "int | None" = None, chunk: int = 1000) -> Metrics:
+    """The per-run metrics of ``simulate(scenario, runs, seed)``, without keeping any history.
+
+    In the compiled loop they are accumulated as each run goes (``sim.streaming``), so memory grows
+    with the number of runs only (a few hundred bytes a run); components the compiled loop does not
+    have run through ``simulate`` ``chunk`` runs at a time.
+    """
+    sc, ids, seed = _setup(scenario, runs, seed)
+    controller = sc.controller.build()
+    filt = sc.filter.build(sc.noise)
+    if cycle.compiled_path(controller, filt, sc.plant):
+        time = np.arange(sc.steps + 1) * sc.dt
+        table = batch.run_batch(sc, controller, filt, ids, int(seed), sc.reference.sample(time), record=False)[1]
+        metrics = dict(zip(streaming.NAMES, table))
+        if np.any(metrics["covariance_repaired"] > 0):
+            check_bad_covariance(np.array([REPAIRED], dtype=np.int8), getattr(filt, "on_bad_covariance", "repair"), "filter")
+        return Metrics(metrics)
+    parts = [simulate(sc, ids[i : i + chunk], seed).metrics().per_run for i in range(0, ids.size, chunk)]
+    return Metrics({name: np.concatenate([p[name] for p in parts]) for name in parts[0]})

@@ -1,0 +1,1 @@
+"""Studies built on simulate: comparisons, future work, sweeps."""

@@ -1,0 +1,131 @@
+"""The private pose-model kernels (``estimation._pose_kernels``) against the general kernels: their contract."""
+
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from biotrack.estimation import (
+    ExtendedKalmanFilter,
+    SigmaPoints,
+    StateSpaceModel,
+    UnscentedKalmanFilter,
+    ekf_predict,
+    ekf_update,
+    ukf_predict,
+    ukf_update,
+    unicycle_pose_model,
+)
+from biotrack.estimation import _pose_kernels as pose
+from biotrack.estimation.health import REJECTED, REPAIRED, USED
+from biotrack.estimation.models import pose_measurement, pose_measurement_jacobian
+from biotrack.geometry import POSE_ANGLES
+from biotrack.robot import unicycle_jacobian, unicycle_model
+
+NO_GATE = np.full(4, np.inf)
+
+
+def _user_pose_model():
+    """The thesis's model given as a user would: own Python functions, so the general kernels run."""
+
+    def f(x, u, dt, params):
+        return unicycle_model(x, u, dt, params)
+
+    def h(x, params):
+        return x.copy()
+
+    return StateSpaceModel(f=f, h=h, F=unicycle_jacobian, H=pose_measurement_jacobian, n=3, m=3, nu=2,
+                           state_angles=POSE_ANGLES, meas_angles=POSE_ANGLES)
+
+
+def _covariance(rng, spread):
+    A = rng.normal(size=(3, 3)) * spread
+    return A @ A.T + np.eye(3) * 1e-6
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-3, 2.0), st.sampled_from(["julier", "merwe"]))
+def test_the_pose_kernels_equal_the_general_sigma_point_kernels(seed, spread, kind):
+    """Prediction and correction, the Kalman-form shortcut and the sigma-point fallback alike."""
+    rng = np.random.default_rng(seed)
+    points = SigmaPoints(kind, kappa=1.0 if kind == "julier" else 0.0, alpha=0.7)
+    Wm, Wc, scale = points.weights(3)
+    x = np.array([rng.normal(), rng.normal(), rng.uniform(-np.pi, np.pi)])
+    P, Q, R = _covariance(rng, spread), _covariance(rng, 0.01), _covariance(rng, 0.05)
+    u = rng.normal(size=2)
+    z = x + rng.normal(size=3) * 0.1
+    m = unicycle_pose_model()
+    x_gen, P_gen, s_gen = ukf_predict(x, P, u, 0.05, unicycle_model, m.params, Q, Wm, Wc, scale, POSE_ANGLES)
+    x_fast, P_fast, s_fast = pose.pose_ukf_predict(tuple(x), pose.sym6(P), u[0], u[1], 0.05, pose.sym6(Q), tuple(Wm), tuple(Wc), scale)
+    assert s_fast == s_gen == 0
+    np.testing.assert_allclose(x_fast, x_gen, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-11, atol=1e-14)
+    x_gen, P_gen, s_gen = ukf_update(x, P, z, pose_measurement, m.params, R, Wm, Wc, scale, POSE_ANGLES, POSE_ANGLES, NO_GATE)
+    x_fast, P_fast, s_fast = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, np.inf)
+    assert s_fast == s_gen  # USED, plus REPAIRED where the wrapped points left P near singular
+    # rounding only: the subtraction P - K S K^T loses digits relative to the size of P
+    size = max(1.0, np.abs(P).max())
+    np.testing.assert_allclose(np.subtract(x_fast, x_gen), 0.0, atol=1e-12 * size)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=0, atol=1e-11 * size)
+
+
+def test_the_ukf_update_takes_the_sigma_point_form_when_the_heading_spread_is_wide():
+    P = np.diag([0.1, 0.1, 4.0])  # points 4 rad either side of the mean: their headings wrap
+    Wm, Wc, scale = SigmaPoints().weights(3)
+    assert scale * P[2, 2] > pose.SHORTCUT_SPREAD**2
+    x, z, R = np.array([0.0, 0.0, 3.0]), np.array([0.1, 0.0, -3.0]), np.eye(3) * 0.01
+    x_gen, P_gen, _ = ukf_update(x, P, z, pose_measurement, np.zeros(0), R, Wm, Wc, scale, POSE_ANGLES, POSE_ANGLES, NO_GATE)
+    x_fast, P_fast, _ = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, np.inf)
+    np.testing.assert_allclose(x_fast, x_gen, atol=1e-12)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), atol=1e-12)
+    x_kf, _, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), np.inf)
+    assert abs(x_kf[2] - x_gen[2]) > 1e-3  # the points' headings wrapped: the Kalman form would differ here
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_the_pose_ekf_kernels_equal_the_general_ones(seed):
+    rng = np.random.default_rng(seed)
+    x = np.array([rng.normal(), rng.normal(), rng.uniform(-np.pi, np.pi)])
+    P, Q, R = _covariance(rng, 0.3), _covariance(rng, 0.01), _covariance(rng, 0.05)
+    u, z = rng.normal(size=2), x + rng.normal(size=3) * 0.1
+    x_gen, P_gen, _ = ekf_predict(x, P, u, 0.05, unicycle_model, unicycle_jacobian, np.zeros(0), Q)
+    x_fast, P_fast, _ = pose.pose_ekf_predict(tuple(x), pose.sym6(P), u[0], u[1], 0.05, pose.sym6(Q))
+    np.testing.assert_allclose(x_fast, x_gen, atol=1e-13)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-12, atol=1e-15)
+    x_gen, P_gen, _ = ekf_update(x, P, z, pose_measurement, pose_measurement_jacobian, np.zeros(0), R, POSE_ANGLES, POSE_ANGLES, NO_GATE)
+    x_fast, P_fast, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), np.inf)
+    np.testing.assert_allclose(x_fast, x_gen, atol=1e-12)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-10, atol=1e-14)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-3, 2.0), st.sampled_from(["ukf", "ekf"]))
+def test_the_pose_innovations_equal_the_general_ones(seed, spread, kind):
+    """``innovation`` of the filter objects on the thesis's model (pose kernels) and on the same model
+    given as a user would (general kernels): the Kalman form, the UKF's sigma-point form beyond
+    ``SHORTCUT_SPREAD``, and NaN components, which give NaN in y and leave S whole."""
+    rng = np.random.default_rng(seed)
+    runs = 4
+    x = np.column_stack([rng.normal(size=runs), rng.normal(size=runs), rng.uniform(-np.pi, np.pi, runs)])
+    P = np.stack([_covariance(rng, spread) for _ in range(runs)])
+    z = x + rng.normal(size=(runs, 3)) * 0.1
+    z[1, 1] = np.nan
+    z[2] = np.nan
+    build = UnscentedKalmanFilter if kind == "ukf" else ExtendedKalmanFilter
+    fast = build(Q=1e-4, R=_covariance(rng, 0.05))
+    general = build(model=_user_pose_model(), Q=fast.Q, R=fast.R)
+    assert fast._pose and not general._pose
+    (y_fast, S_fast), (y_gen, S_gen) = fast.innovation(x, P, z), general.innovation(x, P, z)
+    assert np.array_equal(np.isnan(y_fast), np.isnan(z)) and np.array_equal(np.isnan(y_gen), np.isnan(z))
+    size = max(1.0, np.abs(P).max())
+    np.testing.assert_allclose(y_fast, y_gen, rtol=0, atol=1e-12 * size)
+    np.testing.assert_allclose(S_fast, S_gen, rtol=0, atol=1e-12 * size)
+
+
+def test_the_gate_and_the_repair_in_the_pose_kernels():
+    Wm, Wc, scale = SigmaPoints().weights(3)
+    x, P, R = (0.0, 0.0, 0.0), pose.sym6(np.eye(3) * 1e-4), pose.sym6(np.eye(3) * 1e-4)
+    far = (1.0, 0.0, 0.0)  # 70 sigma away
+    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, 11.34) == (x, P, REJECTED)
+    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, np.inf)[2] == USED
+    broken = (1e-4, 2e-4, 0.0, 1e-4, 0.0, 1e-4)  # not positive definite
+    x_new, P_new, status = pose.pose_ukf_predict(x, broken, 1.0, 0.0, 0.01, R, tuple(Wm), tuple(Wc), scale)
+    assert status == REPAIRED and pose._positive_definite(P_new)
