@@ -30,7 +30,7 @@ def _objects_twin(tracker):
     ctrl = tracker.controller
     twin_type = type("Twin" + type(ctrl).__name__, (type(ctrl),), {})
     twin = twin_type(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl)})
-    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed)
+    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed, None)
     assert tracker.compiled and not other.compiled
     return other
 
@@ -134,16 +134,21 @@ def test_until_the_first_whole_pose_the_tracker_waits_at_rest():
 
 
 @pytest.mark.parametrize("filt", ["ukf", "ekf"])
-def test_an_estimate_that_is_not_finite_stops_the_robot_and_the_filter_restarts(filt):
-    """A pose 2.5e308 m off the estimate makes the correction overflow: stop, then start from the next pose."""
+def test_a_pose_1e308_off_is_refused_and_an_absurd_command_stops_the_robot(filt):
+    """A pose 1.7e308 m off the estimate would make the correction overflow: it is refused (REJECTED, an
+    innovation whose NIS is not finite never passes), the robot goes on; an absurd command (a law with a
+    gain of 1e9) is never sent: a stop, then the filter starts from the next pose."""
     sc = biotrack.load_scenario("line-noise", {"filter.type": filt, **LIMITS})
-    tracker = biotrack.Tracker.from_scenario(sc)
+    tracker = biotrack.Tracker.from_scenario(sc, gate_probability=None)
     objects = _objects_twin(tracker)
     poses = [(0.0, 2.5, 0.0), (1.7e308, 2.5, 0.0), (-1.7e308, 2.5, 0.0), (0.03, 2.5, 0.0), (0.04, 2.5, 0.01), (NAN, NAN, NAN), (0.06, 2.5, 0.0)]
     commands = [_step_both(tracker, objects, 0.01 * k, np.array(z)) for k, z in enumerate(poses)]
-    stops = [k for k, u in enumerate(commands) if u == (0.0, 0.0)]
-    assert 2 in stops and commands[3] != (0.0, 0.0)
-    assert not tracker.stopped and np.all(np.isfinite(tracker.estimate))
+    assert all(u != (0.0, 0.0) for u in commands[1:]) and not tracker.stopped and np.all(np.isfinite(tracker.estimate))
+    wild = biotrack.load_scenario("line-noise", {"filter.type": filt, "controller.type": "sliding_mode", "controller.K_X": 1e9})
+    tracker = biotrack.Tracker.from_scenario(wild)
+    objects = _objects_twin(tracker)
+    assert _step_both(tracker, objects, 0.0, np.array([-1.0, 2.5, 0.0])) == (0.0, 0.0) and tracker.stopped and tracker.estimate is None
+    assert _step_both(tracker, objects, 0.01, np.array([-1.0, 2.5, 0.0])) == (0.0, 0.0) and tracker.stopped
 
 
 @pytest.mark.parametrize("mode", ["repair", "raise"])
@@ -195,12 +200,12 @@ def test_bad_input_is_refused_and_changes_nothing(t, z, message):
 
 
 def test_time_must_increase_across_a_stop_too():
-    tracker = biotrack.Tracker.from_scenario("line-noise")
+    tracker = biotrack.Tracker.from_scenario(biotrack.load_scenario("line-noise", {"controller.type": "sliding_mode", "controller.K_X": 1e9}))
     objects = _objects_twin(tracker)
     for tr in (tracker, objects):
         tr.step(0.0, [0.0, 2.5, 0.0])
-        tr.step(0.01, [1.7e308, 2.5, 0.0])
-        tr.step(0.02, [-1.7e308, 2.5, 0.0])
+        tr.step(0.01, [-1.0, 2.5, 0.0])
+        tr.step(0.02, [-1.0, 2.5, 0.0])
         assert tr.stopped
         with pytest.raises(ValueError, match="t must increase"):
             tr.step(0.02, [0.0, 2.5, 0.0])

@@ -16,6 +16,17 @@ import numpy as np
 from .._jit import jit
 from .base import check_gains
 
+MAX_SPEED = 1e3
+"""m/s: a commanded speed beyond it is absurd for any wheeled robot; the loop stops the robot instead."""
+MAX_TURN_RATE = 1e4
+"""rad/s: a commanded turn rate beyond it is absurd; the loop stops the robot instead."""
+
+
+@jit
+def sane_command(v, w):
+    """True when (v, w) is finite and within ``MAX_SPEED`` and ``MAX_TURN_RATE``: a command a robot may execute."""
+    return abs(v) <= MAX_SPEED and abs(w) <= MAX_TURN_RATE
+
 
 @jit
 def limit_command(u, u_prev, u_max, du_max, dt):

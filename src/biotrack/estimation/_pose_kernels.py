@@ -197,7 +197,7 @@ def _correct(x, P, y, S, C, gate):
     i11, i12, i22 = a11 * inv_det, a12 * inv_det, a22 * inv_det
     y0, y1, y2 = y
     nis = y0 * (i00 * y0 + i01 * y1 + i02 * y2) + y1 * (i01 * y0 + i11 * y1 + i12 * y2) + y2 * (i02 * y0 + i12 * y1 + i22 * y2)
-    if nis > gate:
+    if not nis <= gate:  # a NaN NIS (an innovation that overflowed) is refused too
         return x, P, REJECTED
     k00 = c00 * i00 + c01 * i01 + c02 * i02
     k01 = c00 * i01 + c01 * i11 + c02 * i12
@@ -302,12 +302,21 @@ def _seven(a, i):
 
 
 @jit_inline
-def predict(kind, p, x, P, v, w, dt):
-    """The prediction of a filter of this ``kind`` and parameters p with the command (v, w) over dt; (x, P, status)."""
+def _times(a, c):
+    return a[0] * c, a[1] * c, a[2] * c, a[3] * c, a[4] * c, a[5] * c
+
+
+@jit_inline
+def predict(kind, p, x, P, v, w, dt, q_scale=1.0):
+    """The prediction of a filter of this ``kind`` and parameters p with the command (v, w) over dt; (x, P, status).
+
+    The process noise is Q times ``q_scale``: 1 over the nominal step (Q is per step), the elapsed time
+    over the nominal step for the online tracker, whose steps come as the measurements do.
+    """
     if kind == UKF:
-        return pose_ukf_predict(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE])
+        return pose_ukf_predict(x, P, v, w, dt, _times(_six(p, Q6), q_scale), _seven(p, WM), _seven(p, WC), p[SCALE])
     if kind == EKF:
-        return pose_ekf_predict(x, P, v, w, dt, _six(p, Q6))
+        return pose_ekf_predict(x, P, v, w, dt, _times(_six(p, Q6), q_scale))
     return x, P, 0
 
 

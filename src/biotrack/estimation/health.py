@@ -24,6 +24,7 @@ PARTIAL = 2
 MISSING = 4
 REJECTED = 8
 REPAIRED = 16
+STOPPED = 32
 
 
 class StepStatus(enum.IntFlag):
@@ -39,11 +40,18 @@ class StepStatus(enum.IntFlag):
     """The outlier gate refused the measurement: x and P unchanged."""
     REPAIRED = REPAIRED
     """The covariance had no Cholesky factor and was repaired (with any of the above)."""
+    STOPPED = STOPPED
+    """The robot is stopped: the controller commanded a non-finite or absurd (v, w) at or before this
+    step (``control.limits.MAX_SPEED``, ``MAX_TURN_RATE``), and the run holds it at rest from there."""
 
 
 STATUS_NAMES = {"used": StepStatus.USED, "partial": StepStatus.PARTIAL, "missing": StepStatus.MISSING,
                 "rejected": StepStatus.REJECTED, "repaired": StepStatus.REPAIRED}
 """The name of each status as the metrics count it (``measurements_used``, ..., ``covariance_repaired``)."""
+
+
+class RobotStoppedWarning(RuntimeWarning):
+    """A run stopped its robot: the controller commanded a non-finite or absurd (v, w)."""
 
 
 class CovarianceRepairWarning(RuntimeWarning):

@@ -34,7 +34,7 @@ def gated_correct(x, P, y, S, Pxz, angles, gate, size):
     measurement (NIS above it) leaves x and P as they were (REJECTED); otherwise the corrected P is
     checked (``covariance_health``) and the status says USED or PARTIAL, plus REPAIRED.
     """
-    if innovation_nis(y, S) > gate[y.size]:
+    if not innovation_nis(y, S) <= gate[y.size]:  # a NaN NIS (an innovation that overflowed) is refused too
         return x.copy(), P.copy(), REJECTED
     x_new, P_new = kalman_correct(x, P, y, S, Pxz, angles)
     P_new, repaired = covariance_health(P_new)

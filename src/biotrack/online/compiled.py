@@ -21,6 +21,7 @@ from numba import types
 
 from .._jit import jit, kernel, vec
 from ..control.base import soft_start
+from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING, REPAIRED, USED
 from ..references import reference_at
@@ -109,8 +110,9 @@ def _elapsed(s, c, t):
 def _command(s, c, t, elapsed, x, P, status, code):
     """The command for the estimate (x, P) at time t, and the step's state written into s.
 
-    As ``Tracker``: an estimate or command that is not finite stops the robot, (0, 0), and the
-    filter starts afresh from the next whole pose.
+    As ``Tracker``: an estimate that is not finite, or a command that is not (or beyond
+    ``control.limits.MAX_SPEED``, ``MAX_TURN_RATE``), stops the robot, (0, 0), and the filter starts
+    afresh from the next whole pose.
     """
     v = w = 0.0
     law_state = s[LAW_STATE]
@@ -122,7 +124,7 @@ def _command(s, c, t, elapsed, x, P, status, code):
         v, w, law_state = cycle.command(int(c[LAW_KIND]), _part(c, LAW_AT, int(c[FILTER_AT] - c[LAW_AT])), (x_d, y_d, theta_d), x,
                                         v_d, w_d, soft_start(t, c[TAU]), law_state, (s[COMMAND], s[COMMAND + 1]),
                                         _part(c, BOUNDS_AT, 4), c[DT], elapsed)
-        stopped = not (math.isfinite(v) and math.isfinite(w) and math.isfinite(law_state))
+        stopped = not (sane_command(v, w) and math.isfinite(law_state))  # never sent: a stop instead
     s[TIME], s[TIMED], s[STATUS] = t, 1.0, status
     if stopped:
         s[STARTED], s[STOPPED], s[COMMAND], s[COMMAND + 1] = 0.0, 1.0, 0.0, 0.0
@@ -155,7 +157,8 @@ def _cycle(s, c, t, z0, z1, z2):
     P, repaired = _six(s, COV), 0
     if kind != pose.NO_FILTER:
         P, repaired = pose.checked_covariance(P)
-    x, P, status = pose.predict(kind, p, (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], elapsed)
+    # Q is per nominal step: over the time that passed, the process noise of elapsed / dt steps
+    x, P, status = pose.predict(kind, p, (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], elapsed, elapsed / c[DT])
     status |= repaired
     raising = p[pose.RAISE] != 0.0
     code = 0

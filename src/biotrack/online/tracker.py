@@ -9,13 +9,15 @@ cycle (``online.compiled.step``), the state held in a small array; other compone
 objects, in the same order (``cycle.estimate_objects``, then ``cycle.command_objects``).
 """
 
+import dataclasses
 import math
+import threading
 
 import numpy as np
 
 from ..checks import check_covariance, check_time_step
 from ..control.base import Controller
-from ..control.limits import CommandLimits
+from ..control.limits import CommandLimits, sane_command
 from ..estimation import NoFilter
 from ..estimation.base import Filter
 from ..estimation.health import REPAIRED, StepStatus, check_bad_covariance
@@ -48,11 +50,40 @@ def _pose(z):
     return z
 
 
+PLAUSIBLE = 1 - 1e-12
+"""The gate probability of a tracker whose filter has no gate of its own: a measurement this far out
+(NIS beyond the chi-square quantile, 58 for a whole pose) is refused (REJECTED), so one wild reading
+(a sensor's 1e308) cannot take the estimate away; after an outage P has grown with the time that
+passed, so the measurements that follow are taken again."""
+
+
+def _gated(filt, probability):
+    """The filter with a gate of that probability when it has none and takes one (None: as it is)."""
+    if probability is None or not dataclasses.is_dataclass(filt) or getattr(filt, "gate_probability", 0) is not None:
+        return filt
+    try:
+        return dataclasses.replace(filt, gate_probability=probability)
+    except ValueError:  # a filter that weighs outliers its own way (the particle filter)
+        return filt
+
+
+def _over(filt, steps):
+    """The filter with its process noise over ``steps`` nominal steps (Q is per step); itself when steps is 1
+    or it has no Q to scale."""
+    if steps == 1.0 or not (dataclasses.is_dataclass(filt) and isinstance(getattr(filt, "Q", None), np.ndarray)):
+        return filt
+    return dataclasses.replace(filt, Q=filt.Q * steps)
+
+
 class Tracker:
     """Filter and controller for one robot; ``estimate`` and ``covariance`` hold the filter's state.
 
     ``dt`` is the nominal control period (s): the controller's internal states (the shunting neuron)
-    integrate over it, while the filter predicts over the time that actually passed between calls.
+    integrate over it, while the filter predicts over the time that actually passed between calls,
+    with the process noise of that time (the filter's Q is per nominal step: over 1.5 dt it is 1.5 Q).
+    A filter without a gate of its own gets the loose ``gate_probability`` one (``PLAUSIBLE``; None: no
+    gate; ``filter`` is the filter so gated).
+    A tracker steps one measurement at a time: threads sharing it take turns (a lock).
     ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
     ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
     covariance of that estimate. The components are fixed at construction (``compiled`` says
@@ -60,13 +91,14 @@ class Tracker:
     """
 
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
-                 limits: "CommandLimits | None" = None, seed: int = 0):
+                 limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE):
         self._dt = check_time_step(dt)
         self._seed = seed
         self._reference = reference
         self._controller = controller
         self._limits = limits if limits is not None else CommandLimits()
-        self._filter = filter if filter is not None else NoFilter()
+        self._filter = _gated(filter if filter is not None else NoFilter(), gate_probability)
+        self._lock = threading.Lock()
         if P0 is None:  # the filter starts from the first measurement, so from its covariance
             P0 = getattr(self._filter, "R", None)
         self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
@@ -76,10 +108,11 @@ class Tracker:
         self.reset()
 
     @classmethod
-    def from_scenario(cls, scenario: "Scenario | str") -> "Tracker":
+    def from_scenario(cls, scenario: "Scenario | str", gate_probability: "float | None" = PLAUSIBLE) -> "Tracker":
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed)
+        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed,
+                   gate_probability)
 
     dt = property(lambda self: self._dt, doc="The nominal control period (s).")
     seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
@@ -143,10 +176,15 @@ class Tracker:
         A NaN or infinite component of z is left out of the update (an all-NaN z: predict only), as in
         ``simulate``; ``status`` tells what was done. Until the first whole pose arrives, the
         command is (0, 0). The command is held to the tracker's ``limits`` (against the previous
-        command, from rest at the first step). Should the estimate (or the command) ever not be
-        finite, the command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from
-        the next whole measurement. t must increase from one step to the next.
+        command, from rest at the first step). Should the estimate ever not be finite, or the command
+        not be finite or be absurd (beyond ``control.limits.MAX_SPEED`` or ``MAX_TURN_RATE``), the
+        command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from the next
+        whole measurement. t must increase from one step to the next.
         """
+        with self._lock:  # one step at a time: a tracker shared by threads steps them in turn
+            return self._step(t, z)
+
+    def _step(self, t, z):
         if not self._compiled:
             return self._step_objects(t, z)
         kind = type(z)
@@ -203,7 +241,8 @@ class Tracker:
             self._belief = self._filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
             self._status = StepStatus.USED
         else:
-            belief = cycle.estimate_objects(self._filter, self._belief, self._u, t - self._t, z[None])
+            dt = t - self._t
+            belief = cycle.estimate_objects(_over(self._filter, dt / self.dt), self._belief, self._u, dt, z[None])
             self._belief, self._status = belief, StepStatus(int(belief.status[0]))
         elapsed = self.dt if self._t is None else t - self._t
         self._t = t
@@ -212,7 +251,7 @@ class Tracker:
             previous = np.zeros((1, 2)) if self._u is None else self._u
             ref = self._reference.sample(np.array([t]))
             v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt, elapsed)
-            self._stopped = not (math.isfinite(v[0]) and math.isfinite(w[0]) and np.all(np.isfinite(state)))
+            self._stopped = not (sane_command(float(v[0]), float(w[0])) and np.all(np.isfinite(state)))
         if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
             self._belief = None
             self._u = np.zeros((1, 2))

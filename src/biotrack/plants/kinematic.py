@@ -34,9 +34,6 @@ from ..geometry import wrap_scalar
 from ..robot import DifferentialDrive, unicycle_step
 from ..specs import spec
 
-START_STREAM, PROCESS_TAIL_STREAM, MEASUREMENT_TAIL_STREAM = 1, 2, 3
-"""The disturbance streams of a run (stream 0 is its Gaussian process and measurement noise)."""
-
 
 def _check_vector(name, value, nonnegative=False):
     if len(value) != 3:

@@ -16,8 +16,9 @@ import numpy as np
 
 from .._jit import jit
 from ..control.base import soft_start
+from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import USED
+from ..estimation.health import STOPPED, USED
 from ..noise.pcg64 import seed_words
 from . import cycle, streaming
 
@@ -60,6 +61,7 @@ def _run(i, words, run, L, W, ref, v_d, w_d, ramp, P0, hist, state, acc, out):
         P, repaired = pose.checked_covariance(P0)
     law_state = v = w = 0.0
     flags = 0
+    stopped = False
     streaming.begin(acc)
     for k in range(steps + 1):
         streaming.add_pose(acc, p, z, x, (ref[k, 0], ref[k, 1]), status, k >= steps // 2)
@@ -72,8 +74,14 @@ def _run(i, words, run, L, W, ref, v_d, w_d, ramp, P0, hist, state, acc, out):
                 faults_h[i, k] = flags
         if k == steps:
             break
-        ref_k = (ref[k, 0], ref[k, 1], ref[k, 2])
-        v, w, law_state = cycle.command(L.law_kind, L.law, ref_k, x, v_d[k], w_d[k], ramp[k], law_state, (v, w), L.bounds, dt, dt)
+        if not stopped:
+            ref_k = (ref[k, 0], ref[k, 1], ref[k, 2])
+            v_new, w_new, law_new = cycle.command(L.law_kind, L.law, ref_k, x, v_d[k], w_d[k], ramp[k], law_state, (v, w), L.bounds, dt, dt)
+            stopped = not sane_command(v_new, w_new)  # never executed: the robot stops and stays at rest
+            if not stopped:
+                v, w, law_state = v_new, w_new, law_new
+            else:
+                v = w = 0.0
         streaming.add_command(acc, v, w, w_d[k], dt)
         if L.record:
             v_h[i, k], w_h[i, k] = v, w
@@ -81,7 +89,7 @@ def _run(i, words, run, L, W, ref, v_d, w_d, ramp, P0, hist, state, acc, out):
                 law_h[i, k] = law_state
         p, z, flags, lam, gens, held = cycle.world_step(W, k, (k + 1) * dt, state, v, w, dt, lam, gens, held)
         x, P, status = cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
-        status |= repaired
+        status |= repaired | (STOPPED if stopped else 0)
         repaired = 0
     streaming.end(acc, p, (ref[steps, 0], ref[steps, 1]), dt, out, i)
 

@@ -38,6 +38,7 @@ from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half
 from ..estimation.ukf import ukf_update
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, run_state, standard_normal
+from ..noise.streams import covariance_sqrt
 from ..plants import compiled as plants
 from ..plants.faults import ACTIVE, STUCK_SOURCE, fault_streams, inject
 from ..robot import body_error
@@ -67,8 +68,6 @@ class World(NamedTuple):
 def world(sc, plant=None):
     """The ``World`` of a scenario with its plant, or with ``plant`` given (of the user's own: the
     world then holds its noise and sensor only, and the plant steps through its object)."""
-    from ..noise.streams import covariance_sqrt
-
     plant = sc.plant if plant is None else plant
     s = spec_of(plant)
     kind, params, size = (s.kind, s.params, int(plant.state_size)) if s is not None else (-1, np.zeros(0), 0)

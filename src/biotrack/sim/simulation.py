@@ -13,6 +13,7 @@ stepped by the compiled world (``cycle.world_steps``), so both paths give the sa
 """
 
 import os
+import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -21,7 +22,9 @@ import numpy as np
 from ..analysis.metrics import Metrics
 from ..analysis.results import SimResult
 from ..control import check_controller
-from ..estimation.health import REPAIRED, StepStatus, check_bad_covariance
+from ..control.limits import MAX_SPEED, MAX_TURN_RATE
+from ..estimation.base import NoFilter
+from ..estimation.health import REPAIRED, STOPPED, CovarianceRepairWarning, RobotStoppedWarning, StepStatus, check_bad_covariance
 from ..noise.pcg64 import seed_words
 from ..plants.protocol import check_plant
 from ..scenario import Scenario, load_scenario
@@ -72,11 +75,14 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     controller = sc.controller.build() if controller is None else check_controller(controller)
     filt = sc.filter.build(sc.noise) if filter is None else filter
     plant = sc.plant if plant is None else check_plant(plant)
+    _check_start_covariance(sc, filt)
     if cycle.compiled_path(controller, filt, plant):
         hist = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
         _check_covariances(filt, hist[7])
-        return _result(sc, seed, ids, time, ref, controller, hist, {})
-    hist, signals = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
+        signals = {}
+    else:
+        hist, signals = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
+    _check_stopped(controller, ids, hist[7], dt)
     return _result(sc, seed, ids, time, ref, controller, hist, signals)
 
 
@@ -111,9 +117,13 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
     est[:, 0], cov[:, 0], status[:, 0] = belief.x, belief.P, StepStatus.USED
     state = controller.initial_state(n)
     u = np.zeros((n, 2))  # the previous command: the robot is at rest before the first
+    stopped = np.zeros(n, dtype=bool)
     for k in range(steps):
         step_ref = ref._replace(pose=ref.pose[k], v_d=ref.v_d[k], w_d=ref.w_d[k])
-        v[:, k], w[:, k], state = cycle.command_objects(controller, sc.limits, time[k], step_ref, belief.x, state, u, dt, dt)
+        v_new, w_new, state_new = cycle.command_objects(controller, sc.limits, time[k], step_ref, belief.x, state, u, dt, dt)
+        stopped |= ~((np.abs(v_new) <= MAX_SPEED) & (np.abs(w_new) <= MAX_TURN_RATE))  # as sane_command: never executed
+        v[:, k], w[:, k] = np.where(stopped, 0.0, v_new), np.where(stopped, 0.0, w_new)
+        state = np.where(stopped[:, None], state, state_new)
         if v_s.size:
             v_s[:, k] = state[:, controller.state_names.index("v_s")]
         u = np.stack([v[:, k], w[:, k]], axis=1)
@@ -128,7 +138,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         if injected.size:
             injected[:, k + 1] = flags
         belief = cycle.estimate_objects(filt, belief, u, dt, meas[:, k + 1])
-        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status
+        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status | np.where(stopped, STOPPED, 0)
     return (pose, meas, est, cov, v, w, v_s, status, injected), signals
 
 
@@ -144,6 +154,30 @@ def _check_covariances(filt, status):
     """Warn (or raise, as the filter says) when a compiled run repaired a covariance (the objects do it as they step)."""
     if np.any(status & REPAIRED):
         check_bad_covariance(status, getattr(filt, "on_bad_covariance", "repair"), "filter")
+
+
+def _check_start_covariance(sc, filt):
+    """Warn when filter.P0 has no Cholesky factor: every path repairs it before the first step (REPAIRED at step 1)."""
+    if isinstance(filt, NoFilter):
+        return
+    try:
+        np.linalg.cholesky(sc.filter.initial_covariance(sc.noise))
+    except np.linalg.LinAlgError:
+        warnings.warn("filter.P0 is not positive definite (a zero or a dependent variance): the filter starts from it repaired "
+                      "(symmetrised, eigenvalues clipped, jitter added); give a positive definite filter.P0 to start from it as it is",
+                      CovarianceRepairWarning, stacklevel=3)
+
+
+def _check_stopped(controller, ids, status, dt):
+    """Warn, naming the controller and the step, when a run stopped its robot (``StepStatus.STOPPED``)."""
+    stopped = (status & STOPPED) != 0
+    runs = np.flatnonzero(stopped.any(axis=1))
+    if runs.size:
+        first = [int(np.argmax(stopped[i])) - 1 for i in runs[:5]]
+        where = ", ".join(f"run {ids[i]} at step {k} (t = {k * dt:g} s)" for i, k in zip(runs[:5], first))
+        warnings.warn(f"controller {type(controller).__name__} commanded a non-finite or absurd (v, w) (beyond {MAX_SPEED:g} m/s or "
+                      f"{MAX_TURN_RATE:g} rad/s) in {runs.size} run(s): {where}; the robot was stopped there and held at rest",
+                      RobotStoppedWarning, stacklevel=3)
 
 
 def _result(sc, seed, ids, time, ref, controller, histories, signals):
