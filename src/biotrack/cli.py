@@ -168,3 +168,52 @@ def future_work(runs, seed, settings, out):
     if out:
         Path(out).write_text(text + "\n")
     click.echo(text)
+
+
+@main.group()
+def ros():
+    """ROS 2 nodes: the tracker and a simulated robot (needs the extra: pip install 'biotrack[ros]').
+
+    ROS arguments follow --ros-args; every scenario key is also a parameter:
+    biotrack ros track circle-1 --ros-args -p controller.C1:=2.0 -p odom_timeout:=1.0
+    """
+
+
+_ROS_COMMAND = {"ignore_unknown_options": True, "allow_extra_args": True}
+
+
+def _ros_node(run):
+    """Run a node; without the ROS 2 wheels exit 2 with the extra to install."""
+    from .ros import MissingROS
+
+    try:
+        sys.exit(run())
+    except MissingROS as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+
+
+@ros.command("track", context_settings=_ROS_COMMAND)
+@click.argument("scenario")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
+@click.argument("ros_args", nargs=-1, type=click.UNPROCESSED)
+@_clean_errors
+def ros_track(scenario, settings, ros_args):
+    """Node biotrack_tracker: odom (nav_msgs/Odometry) in, cmd_vel out, SCENARIO's reference, controller and filter."""
+    from .ros import run_tracker
+
+    _ros_node(lambda: run_tracker(scenario, _overrides(settings), ros_args))
+
+
+@ros.command("sim", context_settings=_ROS_COMMAND)
+@click.argument("scenario")
+@click.option("--lockstep", is_flag=True, help="Step only when the command answering the last odometry has arrived.")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed of the noise (default: the scenario's).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
+@click.argument("ros_args", nargs=-1, type=click.UNPROCESSED)
+@_clean_errors
+def ros_sim(scenario, lockstep, seed, settings, ros_args):
+    """Node biotrack_sim: SCENARIO's robot with its noise, for its horizon T; publishes odom, obeys cmd_vel."""
+    from .ros import run_sim
+
+    _ros_node(lambda: run_sim(scenario, _overrides(settings), lockstep, seed, ros_args))

@@ -1,0 +1,92 @@
+"""Poses and stamps in and out of ROS 2 messages (REP-103: x forward, y left, yaw about z, counter-clockwise).
+
+Stamps are handled as integer nanoseconds, so that differences of stamps are exact.
+"""
+
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+
+NS = 1_000_000_000
+POSE_AXES = (0, 1, 5)
+"""Rows (and columns) of x, y and yaw in the 6 x 6 covariances of geometry_msgs (x, y, z, roll, pitch, yaw)."""
+
+
+def stamp_ns(stamp):
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * NS + stamp.nanosec
+
+
+def stamp_msg(ns):
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+def yaw_of(q):
+    """The yaw of a quaternion (any norm), or NaN when it is not finite or has no length."""
+    norm = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
+    if not (math.isfinite(norm) and norm > 1e-12):
+        return math.nan
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), q.w * q.w + q.x * q.x - q.y * q.y - q.z * q.z)
+
+
+def set_yaw(q, yaw):
+    """The rotation by yaw about z; a yaw that is not finite (a missing measurement) gives a NaN quaternion."""
+    if not math.isfinite(yaw):
+        q.x = q.y = q.z = q.w = math.nan
+        return
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+
+
+def pose_of(odom):
+    """(x, y, yaw) of a nav_msgs/Odometry."""
+    p = odom.pose.pose
+    return p.position.x, p.position.y, yaw_of(p.orientation)
+
+
+def odometry(ns, frame_id, child_frame_id, pose, covariance=None, v=0.0, w=0.0):
+    """A nav_msgs/Odometry of a planar pose (x, y, yaw) with its 3 x 3 covariance, moving at (v, w)."""
+    msg = Odometry()
+    msg.header.stamp = stamp_msg(ns)
+    msg.header.frame_id, msg.child_frame_id = frame_id, child_frame_id
+    p = msg.pose.pose
+    p.position.x, p.position.y = float(pose[0]), float(pose[1])
+    set_yaw(p.orientation, float(pose[2]))
+    if covariance is not None:
+        cov = [0.0] * 36
+        for i, row in enumerate(POSE_AXES):
+            for j, col in enumerate(POSE_AXES):
+                cov[6 * row + col] = float(covariance[i][j])
+        msg.pose.covariance = cov
+    msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
+    return msg
+
+
+def pose_stamped(ns, frame_id, pose):
+    msg = PoseStamped()
+    msg.header.stamp = stamp_msg(ns)
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y = float(pose[0]), float(pose[1])
+    set_yaw(msg.pose.orientation, float(pose[2]))
+    return msg
+
+
+def command(v, w, stamped, ns=0, frame_id="base_link"):
+    """cmd_vel: a TwistStamped (stamp ns, in frame_id) or a Twist, forward speed v and turn rate w."""
+    twist = Twist()
+    twist.linear.x, twist.angular.z = float(v), float(w)
+    if not stamped:
+        return twist
+    msg = TwistStamped()
+    msg.header.stamp = stamp_msg(ns)
+    msg.header.frame_id = frame_id
+    msg.twist = twist
+    return msg
+
+
+def twist_of(msg):
+    """(v, w, stamp in ns or None) of a Twist or TwistStamped."""
+    if isinstance(msg, TwistStamped):
+        return msg.twist.linear.x, msg.twist.angular.z, stamp_ns(msg.header.stamp)
+    return msg.linear.x, msg.angular.z, None
