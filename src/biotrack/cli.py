@@ -175,6 +175,9 @@ def ros():
     """ROS 2 nodes: the tracker and a simulated robot (needs the extra: pip install 'biotrack[ros]').
 
     ROS arguments follow --ros-args; every scenario key is also a parameter:
+
+    \b
+    biotrack ros sim circle-1 &
     biotrack ros track circle-1 --ros-args -p controller.C1:=2.0 -p odom_timeout:=1.0
     """
 
