@@ -302,6 +302,25 @@ def test_ros_parameters_override_the_scenario(world):
     assert v == pytest.approx(2.0, abs=1e-12)  # backstepping's v(0) = C1 e_X(0), e_X(0) = 1 on circle-1
 
 
+def test_on_a_timer_the_tracker_steps_at_its_rate_on_the_latest_odometry(world, offline):
+    _, TwistStamped, Odometry = _msgs()
+    cmds = world.peer.listen(TwistStamped, "cmd_vel")
+    odom = world.peer.node.create_publisher(Odometry, "odom", 10)
+    world.start("track", "circle-1", "--ros-args", "-p", "control_rate:=20.0")
+    z = offline["circle-1"].measurement[0]
+    _connect(world, odom, cmds, _odometry(0, z[0]))
+    start = time.monotonic()
+    for k in range(1, 101):  # 1 s of odometry at 100 Hz
+        odom.publish(_odometry(k, z[k]))
+        time.sleep(0.01)
+    seconds = time.monotonic() - start
+    ticks = [m for t, m in cmds[1:] if t <= start + seconds]
+    assert 0.6 * 20 * seconds <= len(ticks) <= 1.4 * 20 * seconds
+    stamps = [_stamp(m) for m in ticks]
+    assert all(s % 10_000_000 == 0 and 0 < s <= 100 * 10_000_000 for s in stamps)  # each answers an odometry sent
+    assert stamps == sorted(stamps)
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["-p", "controller.C1:=-1.0"], "controller.C1 must be a finite number > 0"),
     (["-p", "controller.C11:=1.0"], "parameter controller.C11 is neither a setting"),

@@ -138,8 +138,12 @@ def run(make_node, ros_args):
         node = make_node(context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        while not signals and not node.done and context.ok():
-            executor.spin_once(timeout_sec=0.05)
+        try:
+            while not signals and not node.done and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+        except BaseException:
+            node.close()  # the tracker's stop goes out whatever went wrong
+            raise
         return node.close()
     finally:
         for s, handler in previous.items():

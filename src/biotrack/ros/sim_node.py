@@ -49,7 +49,7 @@ class SimNode(Node):
         self._dt_ns = round(sc.dt * messages.NS)
         stamped = settings["enable_stamped_cmd_vel"]
         self._odom = self.create_publisher(Odometry, "odom", 10)
-        self._truth = self.create_publisher(Odometry, "~/ground_truth", 10)
+        self._truth = self.create_publisher(Odometry, "~/ground_truth", 1000)  # deep: a recorder may keep every step
         self._cmd = self.create_subscription(TwistStamped if stamped else Twist, "cmd_vel", self._on_cmd, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.02, self._on_poll, clock=self._steady)

@@ -7,7 +7,7 @@ clock of the odometry (a simulator's ``/clock`` with ``use_sim_time`` as well). 
 diff_drive_controller takes since Jazzy), or a Twist with ``enable_stamped_cmd_vel:=false``. With it:
 ``~/estimate`` (Odometry in ``odom_frame_id``: the filter's estimate, its P at the x, y, yaw entries of
 the 6 x 6 covariance, the command as the twist), ``~/reference`` (PoseStamped P_d(t)) and ``~/path``
-(nav_msgs/Path of the reference over the scenario's horizon, transient-local).
+(nav_msgs/Path of the reference over the scenario's horizon, at most 2000 poses, transient-local).
 
 Safety:
 - a stamp that does not increase is dropped (throttled warning);
@@ -43,6 +43,8 @@ SETTINGS = {
     "odom_frame_id": Setting("odom", "name"),
     "base_frame_id": Setting("base_link", "name"),
 }
+PATH_POSES = 2000
+"""The most poses ``~/path`` holds (spread evenly over the horizon)."""
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -141,7 +143,7 @@ class TrackerNode(Node):
 
     def _publish_path(self, origin):
         sc = self.scenario
-        time = np.arange(sc.steps + 1) * sc.dt
+        time = np.linspace(0.0, sc.T, min(sc.steps, PATH_POSES) + 1)
         msg = Path()
         msg.header.stamp = messages.stamp_msg(origin)
         msg.header.frame_id = self._odom_frame
