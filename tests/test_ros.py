@@ -217,6 +217,24 @@ def test_a_signal_to_the_tracker_leaves_a_zero_command_last(world, sig):
     assert (cmds[-1][1].twist.linear.x, cmds[-1][1].twist.angular.z) == (0.0, 0.0)
 
 
+def test_yaw_goes_through_the_quaternion_and_back(require):
+    require("rclpy")
+    from geometry_msgs.msg import Quaternion
+
+    from biotrack.ros.messages import set_yaw, yaw_of
+
+    q = Quaternion()
+    for yaw in np.linspace(-math.pi + 1e-9, math.pi, 101):
+        set_yaw(q, yaw)
+        assert yaw_of(q) == pytest.approx(yaw, abs=1e-12)
+        q.x, q.y, q.z, q.w = 2 * q.x, 2 * q.y, 2 * q.z, 2 * q.w  # any norm
+        assert yaw_of(q) == pytest.approx(yaw, abs=1e-12)
+    q.x = q.y = q.z = q.w = 0.0
+    assert math.isnan(yaw_of(q))  # no rotation at all: the yaw is unknown, not 0
+    set_yaw(q, math.inf)
+    assert math.isnan(yaw_of(q))
+
+
 def _odometry(k, pose, start_ns=0):
     from biotrack.ros.messages import odometry
 
@@ -266,6 +284,11 @@ def test_nan_and_inf_odometry_never_give_a_command_that_is_not_finite(world, off
     assert np.all(v[:10] == 0.0)  # no whole pose yet
     assert np.abs(v[10:]).max() > 0.1  # and then it drives
     assert estimates and all(np.all(np.isfinite(_pose(m))) for _, m in estimates)
+    cov = np.array(estimates[-1][1].pose.covariance).reshape(6, 6)
+    planar = np.ix_([0, 1, 5], [0, 1, 5])
+    assert np.all(np.delete(cov.ravel(), np.ravel_multi_index(planar, (6, 6)).ravel()) == 0.0)  # z, roll, pitch: nothing
+    if name == "circle-noise":  # the UKF's P, symmetric positive definite, at x, y, yaw
+        assert np.array_equal(cov[planar], cov[planar].T) and np.all(np.linalg.eigvalsh(cov[planar]) > 0)
 
 
 def test_after_an_odometry_gap_the_tracker_starts_afresh_and_drops_stale_stamps(world, offline):
@@ -300,6 +323,33 @@ def test_ros_parameters_override_the_scenario(world):
     _connect(world, odom, cmds, _odometry(0, (0.0, -0.8, 0.0)))
     v = cmds[0][1].twist.linear.x
     assert v == pytest.approx(2.0, abs=1e-12)  # backstepping's v(0) = C1 e_X(0), e_X(0) = 1 on circle-1
+
+    from nav_msgs.msg import Path
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    path = Heard()  # subscribed late: transient-local keeps it for us
+    path.subscription = world.peer.node.create_subscription(Path, "/biotrack_tracker/path", lambda m: path.append((0, m)),
+                                                            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    world.wait_for(lambda: path, "the reference path", 5.0)
+    from biotrack.ros.messages import yaw_of
+
+    poses = np.array([(p.pose.position.x, p.pose.position.y, yaw_of(p.pose.orientation)) for p in path[0][1].poses])
+    assert path[0][1].header.frame_id == "odom" and len(poses) == 1001
+    np.testing.assert_allclose(poses, biotrack.load_scenario("circle-1").reference.sample(np.arange(1001) * 0.01).pose, atol=1e-12)
+
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(world.peer.node, "biotrack_tracker")
+    world.wait_for(lambda: client.services_are_ready(), "the tracker's parameter services", 5.0)
+    got = client.get_parameters(["controller.C1", "controller.C3", "odom_timeout"])
+    world.wait_for(got.done, "the parameters", 5.0)
+    assert [p.double_value or p.integer_value for p in got.result().values] == [2, 4.0, 0.5]  # given, the scenario's, the default
+    for name, value, reason in (("controller.C3", 1.0, "read-only"), ("controller.C1", 3, "read at start-up")):  # the node's, given
+        refused = client.set_parameters([Parameter(name, value=value)])
+        world.wait_for(refused.done, "the answer to a parameter change", 5.0)
+        result = refused.result().results[0]
+        assert not result.successful and reason in result.reason
 
 
 def test_on_a_timer_the_tracker_steps_at_its_rate_on_the_latest_odometry(world, offline):
