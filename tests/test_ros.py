@@ -157,8 +157,8 @@ def _drive(world, flag, lockstep):
     _, _, Odometry = _msgs()
     truth = world.peer.listen(Odometry, "/biotrack_sim/ground_truth")
     sim = world.start("sim", "circle-1", *(["--lockstep"] if lockstep else []), "--ros-args", "-p", flag)
-    world.wait_for(lambda: world.peer.node.count_publishers("/biotrack_sim/ground_truth") > 0, "the simulated robot")
-    world.start("track", "circle-1", "--ros-args", "-p", flag)
+    world.wait_for(lambda: truth.subscription.get_publisher_count() > 0, "the simulated robot")  # then we hear its run whole
+    world.start("track", "circle-1", "--ros-args", "-p", flag)  # the run starts when the tracker is up
     world.wait_for(lambda: sim.poll() is not None, "the end of the simulated run")
     assert sim.returncode == 0, world.logs()
     world.wait_for(lambda: truth and _stamp(truth[-1][1]) - _stamp(truth[0][1]) >= 1000 * 10_000_000, "the last ground truth", 2.0)
@@ -241,18 +241,27 @@ def _odometry(k, pose, start_ns=0):
     return odometry(start_ns + k * 10_000_000, "odom", "base_link", pose)
 
 
-def _connect(world, odom_pub, heard, first):
-    """Match with the tracker, then send the odometry ``first`` every 50 ms until it is answered (the tracker
-    drops the copies it gets after the first: their stamp does not increase)."""
-    world.wait_for(lambda: odom_pub.get_subscription_count() > 0 and heard.subscription.get_publisher_count() > 0, "the tracker's topics")
+def _exchange(world, odom_pub, heard, msg):
+    """Send the odometry msg, again every 0.1 s, until the tracker has answered it (best-effort odometry
+    may be lost on a loaded machine; the copies after the one it took it drops: their stamp does not increase)."""
+    count = len(heard)
+    sent = [0.0]
 
     def answered():
-        if not heard:
-            odom_pub.publish(first)
-            time.sleep(0.04)
-        return bool(heard)
+        if len(heard) > count:
+            return True
+        if time.monotonic() - sent[0] > 0.1:
+            odom_pub.publish(msg)
+            sent[0] = time.monotonic()
+        return False
 
-    world.wait_for(answered, "the answer to the first odometry")
+    world.wait_for(answered, "the answer to an odometry message", 5.0)
+
+
+def _connect(world, odom_pub, heard, first):
+    """Match with the tracker, then send the odometry ``first`` until it is answered."""
+    world.wait_for(lambda: odom_pub.get_subscription_count() > 0 and heard.subscription.get_publisher_count() > 0, "the tracker's topics")
+    _exchange(world, odom_pub, heard, first)
 
 
 @pytest.mark.parametrize("name", ["circle-1", "circle-noise"])
@@ -274,10 +283,8 @@ def test_nan_and_inf_odometry_never_give_a_command_that_is_not_finite(world, off
         msg = _odometry(k, pose)
         if k % 11 == 5:
             msg.pose.pose.orientation.x = math.nan  # a quaternion that is not finite: yaw unknown
-        odom.publish(msg)
+        _exchange(world, odom, cmds, msg)  # one at a time: every message is answered
         sent.append(k)
-        time.sleep(0.01)
-    world.wait_for(lambda: len(cmds) >= len(sent), "an answer to every odometry message", 5.0)
     v = np.array([[m.twist.linear.x, m.twist.angular.z] for _, m in cmds])
     assert len(v) == len(sent)
     assert np.all(np.isfinite(v))
@@ -299,15 +306,12 @@ def test_after_an_odometry_gap_the_tracker_starts_afresh_and_drops_stale_stamps(
     z = offline["circle-1"].measurement[0]
     _connect(world, odom, cmds, _odometry(0, z[0]))
     for k in range(1, 30):
-        odom.publish(_odometry(k, z[k]))
-        time.sleep(0.01)
+        _exchange(world, odom, cmds, _odometry(k, z[k]))
     odom.publish(_odometry(29, z[29]))  # a repeated stamp: dropped, no answer
     world.wait_for(lambda: len(cmds) >= 31, "the zero command of the timeout", 3.0)
     assert len(cmds) == 31 and (cmds[30][1].twist.linear.x, cmds[30][1].twist.angular.z) == (0.0, 0.0)
     for k in range(300, 305):  # odometry resumes: t = 0 at its first stamp
-        odom.publish(_odometry(k, z[k]))
-        time.sleep(0.01)
-    world.wait_for(lambda: len(cmds) >= 36, "answers after the gap", 3.0)
+        _exchange(world, odom, cmds, _odometry(k, z[k]))
     fresh = biotrack.Tracker.from_scenario("circle-1")
     expected = [fresh.step((k - 300) * 0.01, z[k]) for k in range(300, 305)]
     got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds[31:36]]

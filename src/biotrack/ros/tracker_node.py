@@ -32,7 +32,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from ..tracker import Tracker
+from .. import Tracker
 from . import messages
 from .node import Setting, configure
 
