@@ -1,31 +1,19 @@
 """The simulated robot behind ``biotrack ros sim``: a scenario's plant and sensor, one command at a time.
 
-``SimulatedRobot`` is run ``run`` of ``biotrack.simulate(scenario, seed=seed)`` taken apart: the same
-start pose, plant steps (with the scenario's disturbances), process and measurement noise (3.13-3.14)
-and sensor faults, so that fed that run's commands it gives that run's true poses and measurements.
-It needs no ROS. The few lines that ``simulate``'s loop over steps also holds (the scaled draws, the
-noise added with the heading wrapped) are kept in this one class.
+``SimulatedRobot`` is run ``run`` of ``biotrack.simulate(scenario, seed=seed)`` taken apart: the
+compiled world of the closed-loop cycle (``biotrack.sim.cycle``: the plant with the scenario's
+disturbances, process and measurement noise (3.13-3.14), sensor faults) stepped for one robot, so
+that fed that run's commands it gives that run's true poses and measurements. It needs no ROS.
 """
 
 import math
 
 import numpy as np
 
-from ..faults import FaultPlan
-from ..geometry import wrap_angle
-from ..noise import covariance_sqrt, standard_draws
+from ..noise.pcg64 import seed_words
+from ..plants.kinematic import executed
 from ..scenario import Scenario, load_scenario
-
-
-def _scaled(draws, L):
-    """draws @ L^T, summed column by column as ``simulate`` does (the same bits)."""
-    return sum(draws[..., j : j + 1] * L[:, j] for j in range(L.shape[1]))
-
-
-def _noisy(pose, noise):
-    out = pose + noise
-    out[..., 2] = wrap_angle(out[..., 2])
-    return out
+from ..sim import cycle
 
 
 class SimulatedRobot:
@@ -45,6 +33,7 @@ class SimulatedRobot:
             raise ValueError(f"run must be an integer >= 0, got {run!r}")
         self.seed, self.run = int(self.seed), int(run)
         self.plant = self.scenario.plant
+        self._world = cycle.world(self.scenario)
         self.reset()
 
     @property
@@ -74,24 +63,18 @@ class SimulatedRobot:
     @property
     def measurement(self):
         """The last measured pose z_k."""
-        return self._meas[0, self._k].copy()
+        return self._meas[0].copy()
 
     def executed(self, v, w):
         """The body speeds (v, w) the plant executes for a command (model mismatch included)."""
-        v_true, w_true = self.plant.executed(np.array([float(v)]), np.array([float(w)]))
-        return float(v_true[0]), float(w_true[0])
+        return executed(self.plant.spec.params, float(v), float(w))
 
     def reset(self):
         """Back to the start pose, the noise and faults drawn afresh from the seed; returns z_0."""
-        sc, ids, seed, steps = self.scenario, np.array([self.run]), self.seed, self.scenario.steps
-        draws = self.plant.noise_draws(standard_draws(seed, ids, steps), seed, ids)
-        self._process = _scaled(draws[..., :3], covariance_sqrt(sc.noise.Q_matrix))
-        self._sensor = _scaled(draws[..., 3:], covariance_sqrt(sc.noise.R_matrix))
-        time = np.arange(steps + 1) * sc.dt
-        self._plan = FaultPlan.build(sc.faults, seed, ids, time) if sc.faults.active else None
-        self._pose = self.plant.start_poses(sc.start, seed, ids)
-        self._meas = np.full((1, steps + 1, 3), np.nan)
-        self._meas[:, 0] = _noisy(self._pose, self._sensor[:, 0])
+        W = self._world
+        self._state, self._gens, self._held = np.empty((1, W.state_size)), np.empty((1, 6, 4), dtype=np.uint64), np.empty((1, 3))
+        self._pose, self._meas, _, self._lam = cycle.world_starts(W, seed_words(self.seed), np.array([self.run], dtype=np.int64),
+                                                                   self._state, self._gens, self._held)
         self._k = 0
         return self.measurement
 
@@ -102,12 +85,8 @@ class SimulatedRobot:
         for name, value in (("v", v), ("w", w)):
             if not (isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)):
                 raise ValueError(f"the command's {name} must be a finite number, got {value!r}")
-        k = self._k
-        self._pose = _noisy(self.plant.step(self._pose, np.array([float(v)]), np.array([float(w)]), k), self._process[:, k])
-        if self._plan is None:
-            self._meas[:, k + 1] = _noisy(self._pose, self._sensor[:, k + 1])
-        else:
-            z = _noisy(self._pose, self._sensor[:, k + 1] + self._plan.offset[:, k + 1])
-            self._meas[:, k + 1] = self._plan.apply(k + 1, z, self._meas)
+        k, dt = self._k, self.scenario.dt
+        self._pose, self._meas, _ = cycle.world_steps(self._world, k, (k + 1) * dt, self._state, np.array([float(v)]), np.array([float(w)]),
+                                                      dt, self._lam, self._gens, self._held)
         self._k = k + 1
         return self.measurement
