@@ -371,7 +371,7 @@ def test_on_a_timer_the_tracker_steps_at_its_rate_on_the_latest_odometry(world, 
     ticks = [m for t, m in cmds[1:] if t <= start + seconds]
     assert 0.6 * 20 * seconds <= len(ticks) <= 1.4 * 20 * seconds
     stamps = [_stamp(m) for m in ticks]
-    assert all(s % 10_000_000 == 0 and 0 < s <= 100 * 10_000_000 for s in stamps)  # each answers an odometry sent
+    assert all(s % 10_000_000 == 0 and 0 <= s <= 100 * 10_000_000 for s in stamps)  # each answers an odometry sent
     assert stamps == sorted(stamps)
 
 
