@@ -168,3 +168,80 @@ def future_work(runs, seed, settings, out):
     if out:
         Path(out).write_text(text + "\n")
     click.echo(text)
+
+
+class _SweepGroup(click.Group):
+    """``biotrack sweep FILE ...`` runs a sweep; ``biotrack sweep report DIR`` reports on one."""
+
+    def parse_args(self, ctx, args):
+        if args and args[0] not in self.commands and not args[0].startswith("-"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+def _sweep_errors(fn):
+    """Bad input and a missing extra end with exit 2, a sweep that could not finish with exit 1."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from .studies.sweep import MissingExtra, SweepError
+
+        try:
+            return fn(*args, **kwargs)
+        except (ValueError, MissingExtra) as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+        except SweepError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(1)
+
+    return wrapper
+
+
+@main.group(cls=_SweepGroup)
+def sweep():
+    """Sweep scenario keys on a Dask cluster: biotrack sweep SWEEP.toml, then biotrack sweep report DIR."""
+
+
+@sweep.command("run")
+@click.argument("sweep_file", metavar="SWEEP.toml")
+@click.option("--scheduler", metavar="tcp://HOST:PORT", help="Run on this Dask cluster (default: a local one).")
+@click.option("--workers", type=click.IntRange(min=1), help="Worker processes of the local cluster (default: one per core).")
+@click.option("--out", type=click.Path(file_okay=False), help="Output folder (default: biotrack-sweep-NAME).")
+@click.option("--resume", is_flag=True, help="Write only the parts not there yet.")
+@_sweep_errors
+def sweep_run(sweep_file, scheduler, workers, out, resume):
+    """Run SWEEP.toml (a shipped name or a file): every point x runs, into Parquet parts."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from .studies.sweep import load_sweep, require_extra, run_sweep
+
+    require_extra("distributed", "pyarrow")
+    s = load_sweep(sweep_file)
+    console = Console()
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("parts", total=None)
+        outcome = run_sweep(s, out, scheduler=scheduler, workers=workers, resume=resume, log=console.print,
+                            progress=lambda done, total: bar.update(task, completed=done, total=total))
+    console.print(str(outcome))
+    console.print(f"report: biotrack sweep report {outcome.out}")
+
+
+@sweep.command("report")
+@click.argument("folder", metavar="DIR", type=click.Path(file_okay=False, exists=True))
+@_sweep_errors
+def sweep_report(folder):
+    """Best settings per metric, the Pareto front and sensitivity figures of a sweep, into DIR/report/."""
+    from rich.console import Console
+
+    from .studies.sweep import console_tables, require_extra, write_report
+
+    require_extra("pyarrow")
+    summary, written = write_report(folder)
+    console = Console()
+    for table in console_tables(summary):
+        console.print(table)
+    if not summary.complete:
+        console.print(f"incomplete: {summary.parts_present} of {summary.parts_expected} parts")
+    console.print(f"wrote {len(written)} files to {folder}/report/")

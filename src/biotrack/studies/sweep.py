@@ -1,0 +1,973 @@
+"""Sweeps: a design over dotted scenario keys, run on a Dask cluster, results in Parquet, resumable.
+
+A sweep file (TOML; ``biotrack/sweeps/*.toml`` ship and load by name) names the scenarios (shipped
+names or files), ``runs``, ``seed``, an optional ``chunk`` (runs per part) and a design over dotted
+scenario keys: ``[grid]`` (key = list of values, every combination), ``[random]`` or ``[lhs]``
+(key = [low, high], ``n`` points from ``design_seed``: uniform draws, or scipy's Latin hypercube) and
+``[common]`` (keys set in every point). With a grid and a sample, every grid point meets every
+sampled point, on every scenario. Every point runs the same run ids from the same seed (common random
+numbers), so points differ by their parameters alone; a run gives the same numbers in any chunk, on
+any worker, so the results depend on neither.
+
+``run_sweep`` runs a sweep on a local Dask cluster (worker processes on one compiled thread each) or
+on the cluster at ``scheduler``, and writes ``DIR/parts/point=<id>/runs=<lo>-<hi>.parquet`` (each
+part whole or absent: written to a temporary name and renamed) and ``DIR/sweep.json`` (the design, a
+digest of the sweep, the versions); ``resume=True`` writes only the parts not there yet.
+``load_results(DIR)`` gives every row as one DataFrame; ``write_report(DIR)`` the best settings per
+metric, the Pareto front of peak speed against steady tracking error, and sensitivity figures.
+"""
+
+import hashlib
+import importlib
+import itertools
+import json
+import math
+import os
+import shutil
+import sys
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import Metrics, __version__, load_scenario, simulate_metrics
+from ..scenario import read_document, shipped_names
+
+SWEEP_KEYS = ("name", "description", "scenario", "runs", "seed", "chunk", "common", "grid", "random", "lhs")
+TASK_SECONDS = 1.0
+"""The work a task is sized to by default: a trivial Dask task costs about 2 ms, so tasks of a few
+runs waste the cluster, while tasks much longer than a second balance badly at the end."""
+INSTALL = "pip install 'biotrack[sweep]'"
+FORMAT = 1
+PARETO = ("peak_speed", "steady_tracking_rmse")
+HIGHER_IS_BETTER = frozenset({"measurements_used"})
+"""Metrics where more is better; for every other one, less is."""
+
+
+class MissingExtra(ImportError):
+    """Dask's distributed scheduler or pyarrow is not installed (the ``sweep`` extra)."""
+
+
+class SweepError(RuntimeError):
+    """A sweep that could not run to its end: an unreachable or mismatched cluster, a failed task."""
+
+
+def require_extra(*modules):
+    """Import the sweep extra's modules, or raise ``MissingExtra`` naming the install command."""
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise MissingExtra(f"biotrack sweep needs {name}, which is not installed: {INSTALL}") from None
+
+
+# ---- the sweep file ------------------------------------------------------------------------------
+
+
+def _fail(source, message):
+    raise ValueError(f"sweep {source}: {message}")
+
+
+def _is_int(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _dotted(source, section, table):
+    """The dotted keys of a TOML table: ``controller.B = 1`` and ``"controller.B" = 1`` are one key."""
+    out = {}
+
+    def walk(table, prefix):
+        for key, value in table.items():
+            dotted = f"{prefix}{key}"
+            if isinstance(value, dict):
+                walk(value, f"{dotted}.")
+            elif dotted in out:
+                _fail(source, f"{section}.{dotted} is given twice")
+            else:
+                out[dotted] = value
+
+    if not isinstance(table, dict):
+        _fail(source, f"{section} must be a table of dotted scenario keys, got {table!r}")
+    walk(table, "")
+    return out
+
+
+def _lookup(doc, dotted):
+    """The value at a dotted key of a scenario document, or None."""
+    for part in dotted.split("."):
+        if not isinstance(doc, dict) or part not in doc:
+            return None
+        doc = doc[part]
+    return doc
+
+
+def _grid(source, table):
+    grid = _dotted(source, "grid", table)
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            _fail(source, f"grid.{key} must be a non-empty list of values, got {values!r}")
+        for i, value in enumerate(values):
+            if value in values[:i]:
+                _fail(source, f"grid.{key} lists {value!r} twice")
+    return grid
+
+
+def _sample_section(source, section, table):
+    """(n, design_seed, {key: (low, high)}) of a ``[random]`` or ``[lhs]`` table."""
+    if not isinstance(table, dict):
+        _fail(source, f"{section} must be a table of key = [low, high] with n and design_seed, got {table!r}")
+    table = dict(table)
+    n = table.pop("n", None)
+    if not _is_int(n) or n < 1:
+        _fail(source, f"{section}.n must be an integer >= 1 (the number of points drawn), got {n!r}")
+    design_seed = table.pop("design_seed", 0)
+    if not _is_int(design_seed) or design_seed < 0:
+        _fail(source, f"{section}.design_seed must be an integer >= 0, got {design_seed!r}")
+    bounds = {}
+    for key, value in _dotted(source, section, table).items():
+        if not (isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)):
+            _fail(source, f"{section}.{key} must be [low, high], two finite numbers, got {value!r}")
+        if not value[0] < value[1]:
+            _fail(source, f"{section}.{key} must have low < high, got {value!r}")
+        bounds[key] = tuple(value)
+    if not bounds:
+        _fail(source, f"{section} must give at least one key = [low, high]")
+    return n, design_seed, bounds
+
+
+def _draw(section, n, design_seed, bounds, integer):
+    """The sampled points: uniform draws, or a Latin hypercube (each key's range cut into n equal
+    bins, one point in each); an integer key takes the integers low..high with equal chances."""
+    if section == "lhs":
+        from scipy.stats import qmc
+
+        try:
+            unit = qmc.LatinHypercube(d=len(bounds), rng=design_seed).random(n)
+        except TypeError:  # scipy before 1.15 calls it seed
+            unit = qmc.LatinHypercube(d=len(bounds), seed=design_seed).random(n)
+    else:
+        unit = np.random.default_rng(design_seed).random((n, len(bounds)))
+    points = []
+    for row in unit:
+        point = {}
+        for (key, (lo, hi)), u in zip(bounds.items(), row):
+            point[key] = int(min(hi, math.floor(lo + u * (hi - lo + 1)))) if integer[key] else float(lo + u * (hi - lo))
+        points.append(point)
+    return points
+
+
+def _kind(values):
+    """The Parquet column type of a swept key's values."""
+    if all(isinstance(v, bool) for v in values):
+        return "bool"
+    if all(_is_int(v) for v in values):
+        return "int"
+    if all(_is_number(v) for v in values):
+        return "float"
+    if all(isinstance(v, str) for v in values):
+        return "str"
+    return "json"  # lists, tables: the column holds their JSON text
+
+
+@dataclass(frozen=True)
+class Point:
+    """One setting of the swept keys on one scenario; ``settings`` holds the values the scenario took."""
+
+    id: int
+    scenario: str
+    settings: dict
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: every point built into a scenario before anything runs."""
+
+    name: str
+    description: str
+    scenarios: tuple
+    runs: int
+    seed: int
+    chunk: int | None
+    common: dict
+    keys: tuple
+    kinds: dict
+    design: dict
+    points: tuple
+    digest: str
+    built: tuple = field(repr=False, compare=False)
+
+    def scenario(self, point):
+        """The ``Scenario`` of a point (by id)."""
+        return self.built[point]
+
+    @classmethod
+    def from_dict(cls, doc, source="<dict>", name="sweep", folder=None):
+        """Validate a sweep document; scenario files are looked for beside ``folder`` as well."""
+        if not isinstance(doc, dict):
+            _fail(source, "a sweep must be a table")
+        for key in doc:
+            if key not in SWEEP_KEYS:
+                _fail(source, f"{key} is not a known key (known: {', '.join(SWEEP_KEYS)})")
+        name = doc.get("name", name)
+        description = doc.get("description", "")
+        for key, value in (("name", name), ("description", description)):
+            if not isinstance(value, str):
+                _fail(source, f"{key} must be a string, got {value!r}")
+        scenarios = doc.get("scenario")
+        scenarios = [scenarios] if isinstance(scenarios, str) else scenarios
+        if not isinstance(scenarios, list) or not scenarios or not all(isinstance(s, str) and s for s in scenarios):
+            _fail(source, f"scenario must name a scenario (a shipped name or a file) or a list of them, got {doc.get('scenario')!r}")
+        if len(set(scenarios)) != len(scenarios):
+            _fail(source, f"scenario lists a scenario twice: {scenarios!r}")
+        runs, seed, chunk = doc.get("runs"), doc.get("seed"), doc.get("chunk")
+        if not _is_int(runs) or runs < 1:
+            _fail(source, f"runs must be an integer >= 1 (runs per point), got {runs!r}")
+        if not _is_int(seed) or seed < 0:
+            _fail(source, f"seed must be an integer >= 0 (every point runs this seed), got {seed!r}")
+        if chunk is not None and (not _is_int(chunk) or not 1 <= chunk <= runs):
+            _fail(source, f"chunk must be an integer from 1 to runs ({runs}), got {chunk!r}")
+
+        common = _dotted(source, "common", doc.get("common", {}))
+        grid = _grid(source, doc.get("grid", {}))
+        samples = [s for s in ("random", "lhs") if s in doc]
+        if len(samples) > 1:
+            _fail(source, "give [random] or [lhs], not both")
+        sample = (samples[0], *_sample_section(source, samples[0], doc[samples[0]])) if samples else None
+        sections = [("common", common), ("grid", grid)] + ([(sample[0], sample[3])] if sample else [])
+        owner = {}
+        for section, keys in sections:
+            for key in keys:
+                if key == "seed":
+                    _fail(source, f"{section}.seed: every point runs the sweep's seed (common random numbers); set seed at the top")
+                if key in owner:
+                    _fail(source, f"{key} is set in both {owner[key]} and {section}")
+                owner[key] = section
+
+        resolved, bases = [], []
+        for s in scenarios:
+            local = None if folder is None else Path(folder) / s
+            path = str(local) if s not in shipped_names("scenarios") and local is not None and local.is_file() else s
+            try:
+                bases.append(load_scenario(path, common))
+            except ValueError as exc:
+                _fail(source, f"{exc}{' (with the keys of [common])' if common else ''}")
+            resolved.append(path)
+
+        sampled = [{}]
+        if sample:
+            section, n, design_seed, bounds = sample
+            integer = {}
+            for key in bounds:
+                values = {_lookup(base.to_dict(), key) for base in bases}
+                if any(v is not None and not _is_number(v) for v in values):
+                    _fail(source, f"{section}.{key} must be a numeric scenario key, but the scenarios hold {sorted(map(repr, values))}")
+                integer[key] = any(_is_int(v) for v in values)
+                if integer[key] and not all(_is_int(b) for b in bounds[key]):
+                    _fail(source, f"{section}.{key} is an integer key: its [low, high] must be integers, got {list(bounds[key])}")
+            sampled = _draw(section, n, design_seed, bounds, integer)
+        combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+        keys = tuple(grid) + (tuple(sample[3]) if sample else ())
+
+        points, built = [], []
+        for s, path in zip(scenarios, resolved):
+            for g in combos:
+                for r in sampled:
+                    values = {**g, **r}
+                    try:
+                        sc = load_scenario(path, {**common, **values})
+                    except ValueError as exc:
+                        shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                        _fail(source, f"point {len(points)} ({shown}): {exc}")
+                    held = sc.to_dict()
+                    settings = {k: (values[k] if _lookup(held, k) is None else _lookup(held, k)) for k in keys}
+                    points.append(Point(len(points), s, settings))
+                    built.append(sc)
+        kinds = {k: _kind([p.settings[k] for p in points]) for k in keys}
+        design = {"grid": grid}
+        if sample:
+            design[sample[0]] = {"n": sample[1], "design_seed": sample[2], **{k: list(b) for k, b in sample[3].items()}}
+        # the digest: what the sweep says (keys dotted however the file wrote them) and the scenarios it ran on
+        said = {"name": name, "description": description, "scenarios": scenarios, "runs": runs, "seed": seed,
+                "chunk": chunk, "common": common, "design": design}
+        content = {"sweep": said, "scenarios": [base.to_dict() for base in bases]}
+        digest = hashlib.sha256(json.dumps(content, sort_keys=True, default=repr).encode()).hexdigest()
+        return cls(name, description, tuple(scenarios), runs, seed, chunk, common, keys, kinds, design,
+                   tuple(points), digest, tuple(built))
+
+
+def shipped_sweeps():
+    """Names of the sweeps shipped with biotrack."""
+    return shipped_names("sweeps")
+
+
+def load_sweep(name_or_path):
+    """A shipped sweep by name (``shipped_sweeps()``) or a TOML file by path, validated point by point."""
+    source, doc = read_document("sweeps", "sweep", name_or_path)
+    path = Path(str(name_or_path))
+    shipped = source == repr(str(name_or_path))
+    return Sweep.from_dict(doc, source=source, name=str(name_or_path) if shipped else path.stem,
+                           folder=None if shipped else path.parent)
+
+
+# ---- running on a cluster ------------------------------------------------------------------------
+
+
+def _worker_facts_function():
+    """A function that cloudpickle ships by value (it is local), so that a worker without biotrack, or
+    with another one, can still say which it has."""
+
+    def facts():
+        import os
+
+        try:
+            import biotrack
+
+            version, error = biotrack.__version__, None
+        except Exception as exc:  # a worker without biotrack: say so, do not fail here
+            version, error = None, f"{type(exc).__name__}: {exc}"
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return {"biotrack": version, "error": error, "compiled_threads": os.environ.get("BIOTRACK_THREADS"), "cpus": cpus}
+
+    return facts
+
+
+def _check_workers(client, log):
+    """Refuse a cluster whose workers run another biotrack; warn of oversubscribed ones."""
+    facts = client.run(_worker_facts_function())
+    wrong = [f"{addr} has {f['error'] or 'biotrack ' + f['biotrack']}" for addr, f in sorted(facts.items()) if f["biotrack"] != __version__]
+    if wrong:
+        raise SweepError(f"workers do not run this biotrack ({__version__}): {'; '.join(wrong)}. "
+                         "Install the same biotrack on every worker.")
+    for addr, nthreads in sorted(client.nthreads().items()):
+        f = facts[addr]
+        compiled = int(f["compiled_threads"]) if (f["compiled_threads"] or "").isdigit() else f["cpus"]
+        if nthreads * compiled > f["cpus"] and log:
+            log(f"warning: worker {addr} runs {nthreads} task thread(s) x {compiled} compiled thread(s) on {f['cpus']} "
+                "core(s): start workers with BIOTRACK_THREADS=1 and --nthreads 1 to not oversubscribe them")
+    return facts
+
+
+@contextmanager
+def _cluster(scheduler, workers):
+    """(client, description) of the cluster at ``scheduler``, else of a new LocalCluster; the client is
+    closed before the cluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except Exception as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            try:
+                client.wait_for_workers(1, timeout=30)
+            except Exception:
+                raise SweepError(f"the Dask scheduler at {scheduler} has no workers (waited 30 s)") from None
+            yield client, f"the cluster at {scheduler} ({len(client.nthreads())} workers)"
+        return
+    n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      env={"BIOTRACK_THREADS": "1"}) as cluster, Client(cluster) as client:
+        client.wait_for_workers(n, timeout=120)
+        yield client, f"a LocalCluster of {n} worker processes on 127.0.0.1, one compiled thread each"
+
+
+def _warm(scenarios, seed):
+    """On a worker: load the kernels each scenario needs (compiling them if no worker has yet)."""
+    for sc in scenarios:
+        simulate_metrics(sc, runs=[0], seed=seed)
+
+
+def _probe(scenarios, seed):
+    """On a worker: the seconds per run of each scenario, timed over a batch of about 50 ms, and the
+    metric names."""
+    costs, names = [], None
+    for sc in scenarios:
+        start = time.perf_counter()
+        names = list(simulate_metrics(sc, runs=[0], seed=seed).per_run)
+        count = int(min(200, math.ceil(0.05 / max(time.perf_counter() - start, 1e-6))))
+        start = time.perf_counter()
+        simulate_metrics(sc, runs=count, seed=seed)
+        costs.append((time.perf_counter() - start) / count)
+    return costs, names
+
+
+def _warm_up(client, addresses, scenarios, seed):
+    """Warm every worker, the first alone (it compiles what the kernel cache lacks, and workers on its
+    machine then load that), then time runs on all at once, as they will run. Returns the probes."""
+
+    def on_each(fn, where):
+        futures = [client.submit(fn, scenarios, seed, workers=[a], allow_other_workers=False, pure=False) for a in where]
+        return client.gather(futures)
+
+    on_each(_warm, addresses[:1])
+    on_each(_warm, addresses[1:])
+    return on_each(_probe, addresses)
+
+
+def _simulate_parts(work, seed):
+    """On a worker: [(point, scenario, [(lo, hi), ...])] -> [(point, lo, hi, {metric: values})].
+
+    Each point's ranges run as one batch; run i gives the same numbers in any batch.
+    """
+    out = []
+    for point, sc, ranges in work:
+        ids = np.concatenate([np.arange(lo, hi + 1) for lo, hi in ranges])
+        per_run = simulate_metrics(sc, runs=ids, seed=seed).per_run
+        start = 0
+        for lo, hi in ranges:
+            n = hi - lo + 1
+            out.append((point, lo, hi, {m: np.asarray(v[start : start + n], dtype=float) for m, v in per_run.items()}))
+            start += n
+    return out
+
+
+def _ranges(runs, chunk):
+    """The parts of a point: inclusive run ranges of ``chunk`` runs (the last may be shorter)."""
+    return [(lo, min(lo + chunk, runs) - 1) for lo in range(0, runs, chunk)]
+
+
+def part_path(out, point, lo, hi, runs):
+    width = len(str(runs - 1))
+    return Path(out) / "parts" / f"point={point}" / f"runs={lo:0{width}d}-{hi:0{width}d}.parquet"
+
+
+def _auto_chunk(runs, seconds_per_run):
+    """Runs per part so that a part is at most about TASK_SECONDS of work, parts of equal size."""
+    parts = max(1, math.ceil(runs * seconds_per_run / TASK_SECONDS))
+    return math.ceil(runs / min(parts, runs))
+
+
+def _tasks(todo, chunk, seconds_per_run, workers):
+    """Parts grouped into tasks of about TASK_SECONDS, but at least four tasks a worker where there are
+    parts enough (so the workers end together); a task's parts of one point run as one batch."""
+    per_task = max(1, math.floor(TASK_SECONDS / max(chunk * seconds_per_run, 1e-9)))
+    per_task = min(per_task, max(1, math.ceil(len(todo) / (4 * workers))))
+    tasks = []
+    for i in range(0, len(todo), per_task):
+        by_point = {}
+        for point, lo, hi in todo[i : i + per_task]:
+            by_point.setdefault(point, []).append((lo, hi))
+        tasks.append(list(by_point.items()))
+    return tasks
+
+
+def _write_whole(path, write):
+    """write(temporary path), then rename it to path: the file is whole or absent."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+ARROW_TYPES = {"float": "float64", "int": "int64", "bool": "bool_", "str": "string", "json": "string"}
+
+
+def _part_table(sweep, point, lo, hi, per_run):
+    import pyarrow as pa
+
+    n = hi - lo + 1
+    p = sweep.points[point]
+    columns = {
+        "point": pa.array(np.full(n, point, dtype=np.int64)),
+        "run": pa.array(np.arange(lo, hi + 1, dtype=np.int64)),
+        "scenario": pa.array([p.scenario] * n, pa.string()),
+    }
+    for key in sweep.keys:
+        kind, value = sweep.kinds[key], p.settings[key]
+        columns[key] = pa.array([json.dumps(value) if kind == "json" else value] * n, getattr(pa, ARROW_TYPES[kind])())
+    for name, values in per_run.items():
+        columns[name] = pa.array(values, pa.float64())
+    return pa.table(columns)
+
+
+def _versions():
+    out = {"biotrack": __version__, "python": sys.version.split()[0]}
+    for name in ("numpy", "numba", "scipy", "pandas", "dask", "distributed", "pyarrow"):
+        try:
+            out[name] = importlib.import_module(name).__version__
+        except ImportError:
+            out[name] = None
+    return out
+
+
+def read_manifest(out):
+    """The ``sweep.json`` of a sweep folder."""
+    path = Path(out) / "sweep.json"
+    if not path.is_file():
+        raise ValueError(f"{out} is not a sweep folder (it has no sweep.json)")
+    return json.loads(path.read_text())
+
+
+def _existing(out, sweep, resume):
+    """The manifest to resume from, or None for a new sweep; refuses a folder it must not write into."""
+    if (out / "sweep.json").is_file():
+        if not resume:
+            raise ValueError(f"--out {out} already holds a sweep: add --resume to finish it, or choose another folder")
+        manifest = read_manifest(out)
+        if manifest.get("digest") != sweep.digest:
+            raise ValueError(f"--resume: {out} was made from a different sweep (sweep file or scenarios changed: digest "
+                             f"{manifest.get('digest', '?')[:12]} there, {sweep.digest[:12]} here); choose another --out")
+        if manifest["versions"]["biotrack"] != __version__:
+            raise ValueError(f"--resume: {out} was written by biotrack {manifest['versions']['biotrack']}, this is {__version__}")
+        return manifest
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"--out {out} exists and is not an empty folder without a sweep: choose another folder")
+    return None
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What ``run_sweep`` did; times in seconds."""
+
+    out: Path
+    cluster: str
+    workers: int
+    chunk: int
+    seconds_per_run: float
+    parts_total: int
+    parts_skipped: int
+    parts_written: int
+    runs_written: int
+    tasks: int
+    start_seconds: float
+    warm_up_seconds: float
+    sweep_seconds: float
+
+    def __str__(self):
+        rate = f", {self.runs_written / self.sweep_seconds:.3g} runs/s" if self.runs_written else ""
+        return (f"{self.parts_written} parts written ({self.parts_skipped} already there) to {self.out} in "
+                f"{self.sweep_seconds:.1f} s{rate}")
+
+
+def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, progress=None, log=None):
+    """Run a sweep (a ``Sweep``, a shipped name or a file) into ``out`` and return a ``SweepOutcome``.
+
+    ``scheduler`` ("tcp://host:port") runs it on that cluster, changing nothing there; else a
+    LocalCluster of ``workers`` processes (default: one per core) on 127.0.0.1 runs it. ``resume``
+    writes only the parts not there yet, and refuses a folder made from another sweep.
+    ``progress(done, total)`` is called as parts are written, ``log(text)`` with what happens.
+    """
+    require_extra("distributed", "pyarrow")
+    from distributed import as_completed
+
+    sweep = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
+    if scheduler and workers:
+        raise ValueError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the sweep")
+    if workers is not None and (not _is_int(workers) or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    out = Path(out or f"biotrack-sweep-{sweep.name}")
+    manifest = _existing(out, sweep, resume)
+    log = log or (lambda text: None)
+    started = time.perf_counter()
+    with _cluster(scheduler, workers) as (client, description):
+        start_seconds = time.perf_counter() - started
+        _check_workers(client, log)
+        addresses = sorted(client.nthreads())
+        firsts = [sweep.scenario(next(p.id for p in sweep.points if p.scenario == s)) for s in sweep.scenarios]
+        probes = _warm_up(client, addresses, firsts, sweep.seed)
+        warm_up_seconds = time.perf_counter() - started - start_seconds
+        log(f"cluster: {description}, ready in {start_seconds + warm_up_seconds:.1f} s "
+            f"(start {start_seconds:.1f} s, kernels loaded and timed on every worker {warm_up_seconds:.1f} s)")
+        seconds_per_run = max(float(np.median([p[0][i] for p in probes])) for i in range(len(firsts)))
+        metrics = probes[0][1]
+        if manifest is None:
+            chunk = sweep.chunk or _auto_chunk(sweep.runs, seconds_per_run)
+            manifest = _manifest(sweep, chunk, metrics, description, len(addresses))
+            out.mkdir(parents=True, exist_ok=True)
+            _write_whole(out / "sweep.json", lambda p: p.write_text(json.dumps(manifest, indent=1) + "\n"))
+        chunk = manifest["chunk"]
+        for stale in out.glob("parts/point=*/.runs=*.tmp"):  # left by a sweep that was killed mid-write
+            stale.unlink()
+        every = [(p.id, lo, hi) for p in sweep.points for lo, hi in _ranges(sweep.runs, chunk)]
+        todo = [(i, lo, hi) for i, lo, hi in every if not part_path(out, i, lo, hi, sweep.runs).is_file()]
+        tasks = _tasks(todo, chunk, seconds_per_run, len(addresses))
+        log(f"sweep {sweep.name}: {len(sweep.points)} points x {sweep.runs} runs, seed {sweep.seed}; "
+            f"{len(every)} parts of {chunk} runs ({len(every) - len(todo)} already there), {len(tasks)} tasks; "
+            f"{seconds_per_run * 1e3:.3g} ms a run on a worker")
+        sweep_started = time.perf_counter()
+        done = runs_done = 0
+        if progress:
+            progress(done, len(todo))
+        futures = [client.submit(_simulate_parts, [(i, sweep.scenario(i), r) for i, r in task], sweep.seed, pure=False)
+                   for task in tasks]
+        for future in as_completed(futures):
+            try:
+                parts = future.result()
+            except Exception as exc:
+                client.cancel(futures)
+                raise SweepError(f"a task failed: {type(exc).__name__}: {exc}. The {done} parts written stay; "
+                                 "rerun with --resume once it is fixed") from None
+            for point, lo, hi, per_run in parts:
+                table = _part_table(sweep, point, lo, hi, per_run)
+                _write_whole(part_path(out, point, lo, hi, sweep.runs), lambda p: _write_parquet(table, p))
+                done += 1
+                runs_done += hi - lo + 1
+            if progress:
+                progress(done, len(todo))
+        sweep_seconds = time.perf_counter() - sweep_started
+    return SweepOutcome(out, description, len(addresses), chunk, seconds_per_run, len(every), len(every) - len(todo),
+                        done, runs_done, len(tasks), start_seconds, warm_up_seconds, sweep_seconds)
+
+
+def _write_parquet(table, path):
+    import pyarrow.parquet as pq
+
+    pq.write_table(table, path)
+
+
+def _manifest(sweep, chunk, metrics, cluster, workers):
+    return {
+        "format": FORMAT,
+        "name": sweep.name,
+        "description": sweep.description,
+        "digest": sweep.digest,
+        "scenarios": list(sweep.scenarios),
+        "runs": sweep.runs,
+        "seed": sweep.seed,
+        "chunk": chunk,
+        "chunk_from": "the sweep file" if sweep.chunk else f"sized to about {TASK_SECONDS:g} s of work a part",
+        "common": sweep.common,
+        "design": sweep.design,
+        "keys": list(sweep.keys),
+        "kinds": sweep.kinds,
+        "metrics": metrics,
+        "points": [{"point": p.id, "scenario": p.scenario, "settings": p.settings} for p in sweep.points],
+        "versions": _versions(),
+        "cluster": {"description": cluster, "workers": workers},
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+# ---- results -------------------------------------------------------------------------------------
+
+
+def load_results(out):
+    """Every row a sweep folder holds, as one pandas DataFrame sorted by point and run.
+
+    Columns: ``point``, ``run``, ``scenario``, each swept key by its dotted name, each metric.
+    """
+    require_extra("pyarrow")
+    import pyarrow.dataset as ds
+
+    out = Path(out)
+    read_manifest(out)
+    files = sorted(out.glob("parts/point=*/runs=*.parquet"))
+    if not files:
+        raise ValueError(f"{out} holds no results yet (no parts/point=*/runs=*.parquet)")
+    frame = ds.dataset([str(f) for f in files], format="parquet").to_table().to_pandas()
+    frame = frame.sort_values(["point", "run"], kind="stable").reset_index(drop=True)
+    twice = frame.duplicated(["point", "run"])
+    if twice.any():
+        point, run = frame.loc[twice.idxmax(), ["point", "run"]]
+        raise ValueError(f"{out}: point {point} run {run} is in more than one part")
+    return frame
+
+
+# ---- the report ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    """A sweep folder summarised: per point the mean and 95% interval of every metric (``points``),
+    the best point per scenario and metric with its paired margin over the runner-up (``best``), and
+    the Pareto front of peak speed against steady tracking error (``pareto``)."""
+
+    manifest: dict
+    results: object
+    points: object
+    best: object
+    constant: dict
+    pareto: object
+    parts_present: int
+    parts_expected: int
+
+    @property
+    def keys(self):
+        return self.manifest["keys"]
+
+    @property
+    def complete(self):
+        return self.parts_present == self.parts_expected
+
+
+def _point_table(manifest, results):
+    import pandas as pd
+
+    rows = []
+    for point, group in results.groupby("point", sort=True):
+        row = {"point": int(point), "scenario": group["scenario"].iat[0], **{k: group[k].iat[0] for k in manifest["keys"]}, "runs": len(group)}
+        for name, s in Metrics({m: group[m].to_numpy() for m in manifest["metrics"]}).summary().items():
+            row[name] = s["mean"]
+            row[f"{name}_ci_low"], row[f"{name}_ci_high"] = s["ci95"]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _best_table(manifest, results, points):
+    """Per scenario and metric the best point; ``margin`` is the paired mean by which it beats the
+    runner-up over the same runs (common random numbers), with its 95% interval."""
+    import pandas as pd
+
+    rows, constant = [], {}
+    for scenario, table in points.groupby("scenario", sort=False):
+        for m in manifest["metrics"]:
+            if table[m].max() - table[m].min() <= 1e-9 * table[m].abs().max():  # rounding alone
+                constant.setdefault(scenario, []).append(m)
+                continue
+            higher = m in HIGHER_IS_BETTER
+            order = table[m].sort_values(ascending=not higher, kind="stable").index
+            best = table.loc[order[0]]
+            row = {"scenario": scenario, "metric": m, "better": "higher" if higher else "lower", "point": int(best.point),
+                   **{k: best[k] for k in manifest["keys"]}, "mean": best[m], "ci_low": best[f"{m}_ci_low"], "ci_high": best[f"{m}_ci_high"]}
+            if len(order) > 1:
+                runner = table.loc[order[1]]
+                a = results.loc[results.point == best.point].set_index("run")[m]
+                b = results.loc[results.point == runner.point].set_index("run")[m]
+                shared = a.index.intersection(b.index)
+                gap = (a[shared] - b[shared]) if higher else (b[shared] - a[shared])
+                s = Metrics({"gap": gap.to_numpy()}).summary()["gap"]
+                row.update(runner_up=int(runner.point), margin=s["mean"], margin_ci_low=s["ci95"][0], margin_ci_high=s["ci95"][1])
+            rows.append(row)
+    return pd.DataFrame(rows), constant
+
+
+def _pareto_table(manifest, points):
+    """The points no other point of their scenario beats on both peak speed and steady tracking error."""
+    x_name, y_name = PARETO
+    keep = []
+    for _, table in points.groupby("scenario", sort=False):
+        x, y = table[x_name].to_numpy(), table[y_name].to_numpy()
+        front = [i for i in range(len(table)) if not np.any((x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i])))]
+        keep.append(table.iloc[front].sort_values(x_name, kind="stable"))
+    columns = ["scenario", "point", *manifest["keys"], x_name, f"{x_name}_ci_low", f"{x_name}_ci_high",
+               y_name, f"{y_name}_ci_low", f"{y_name}_ci_high"]
+    import pandas as pd
+
+    return pd.concat(keep)[columns].reset_index(drop=True)
+
+
+def summarise(out):
+    """The ``SweepSummary`` of a sweep folder (complete or not)."""
+    out = Path(out)
+    manifest = read_manifest(out)
+    results = load_results(out)
+    points = _point_table(manifest, results)
+    best, constant = _best_table(manifest, results, points)
+    expected = len(manifest["points"]) * len(_ranges(manifest["runs"], manifest["chunk"]))
+    present = len(list(out.glob("parts/point=*/runs=*.parquet")))
+    return SweepSummary(manifest, results, points, best, constant, _pareto_table(manifest, points), present, expected)
+
+
+def _fmt(value, digits=4):
+    if isinstance(value, (float, np.floating)):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _short_names(keys):
+    """Swept keys as short as they stay distinct: controller.A -> A."""
+    short = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: (s if short.count(s) == 1 else k) for k, s in zip(keys, short)}
+
+
+def _md_table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_fmt(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _markdown(summary, figures):
+    from ..metrics import UNITS
+
+    m = summary.manifest
+    keys, short = summary.keys, _short_names(summary.keys)
+    design = []
+    for kind, spec in m["design"].items():
+        for key, value in spec.items():
+            design.append(f"`{key}` = {value}" if kind == "grid" or key in ("n", "design_seed") else f"`{key}` in {value}")
+    lines = [f"# Sweep {m['name']}", ""]
+    if m["description"]:
+        lines += [m["description"], ""]
+    lines += [f"{len(m['points'])} points ({', '.join(m['scenarios'])}) x {m['runs']} runs, seed {m['seed']} for every point "
+              f"(common random numbers); design: {'; '.join(design) or 'none'}"
+              + (f"; every point also sets {', '.join(f'`{k}` = {v!r}' for k, v in m['common'].items())}" if m["common"] else "") + ".",
+              "", f"Parts: {summary.parts_present} of {summary.parts_expected}"
+              + ("." if summary.complete else " (incomplete: `biotrack sweep ... --resume` finishes it)."), ""]
+    for scenario in m["scenarios"]:
+        best = summary.best[summary.best.scenario == scenario]
+        lines += [f"## {scenario}", "", "### Best settings per metric", "",
+                  f"The point with the best mean of each metric, its 95% interval over the runs, and the paired margin by "
+                  f"which it beats the runner-up over the same runs (a margin whose interval holds 0 is a tie).", ""]
+        header = ["metric", "unit", "better", "point", *[short[k] for k in keys], "mean", "95% interval", "runner-up", "margin (95% interval)"]
+        rows = []
+        for _, r in best.iterrows():
+            margin = f"{r['margin']:.3g} [{r['margin_ci_low']:.3g}, {r['margin_ci_high']:.3g}]" if "margin" in r and r["margin"] == r["margin"] else ""
+            runner = int(r["runner_up"]) if "runner_up" in r and r["runner_up"] == r["runner_up"] else ""
+            rows.append([r.metric, UNITS.get(r.metric, ""), r.better, int(r.point), *[r[k] for k in keys], r["mean"],
+                         f"[{r.ci_low:.4g}, {r.ci_high:.4g}]", runner, margin])
+        lines += [_md_table(header, rows), ""]
+        if summary.constant.get(scenario):
+            lines += [f"The same at every point: {', '.join(summary.constant[scenario])}.", ""]
+        front = summary.pareto[summary.pareto.scenario == scenario]
+        lines += ["### Pareto front: peak speed against steady tracking error", "",
+                  f"The {len(front)} points of {int((summary.points.scenario == scenario).sum())} that no other point beats on both "
+                  "(lower is better for each), by peak speed.", ""]
+        header = ["point", *[short[k] for k in keys], "peak_speed (m/s)", "steady_tracking_rmse (m)"]
+        rows = [[int(r.point), *[r[k] for k in keys], f"{r.peak_speed:.4g} [{r.peak_speed_ci_low:.4g}, {r.peak_speed_ci_high:.4g}]",
+                 f"{r.steady_tracking_rmse:.4g} [{r.steady_tracking_rmse_ci_low:.4g}, {r.steady_tracking_rmse_ci_high:.4g}]"]
+                for _, r in front.iterrows()]
+        lines += [_md_table(header, rows), ""]
+    lines += ["## Figures", "", *[f"![{f.stem}]({f.name})" for f in figures], ""]
+    return "\n".join(lines)
+
+
+def _pareto_figure(summary, path):
+    from matplotlib.figure import Figure
+
+    from ..metrics import UNITS
+
+    scenarios = summary.manifest["scenarios"]
+    x_name, y_name = PARETO
+    fig = Figure(figsize=(5 * len(scenarios), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
+    for ax, scenario in zip(axes, scenarios):
+        table = summary.points[summary.points.scenario == scenario]
+        front = summary.pareto[summary.pareto.scenario == scenario]
+        ax.scatter(table[x_name], table[y_name], s=10, color="0.6", label=f"all {len(table)} points")
+        ax.plot(front[x_name], front[y_name], "o-", color="C3", ms=4, lw=1, drawstyle="steps-post", label=f"Pareto front ({len(front)})")
+        for _, r in front.iterrows() if len(front) <= 20 else ():
+            ax.annotate(str(int(r.point)), (r[x_name], r[y_name]), textcoords="offset points", xytext=(3, 3), fontsize=6, color="C3")
+        ax.set_xlabel(f"{x_name} ({UNITS[x_name]})")
+        ax.set_ylabel(f"{y_name} ({UNITS[y_name]})")
+        ax.set_yscale("log")
+        ax.set_title(scenario, fontsize=10)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{summary.manifest['name']}: point means over {summary.manifest['runs']} runs", fontsize=10)
+    fig.savefig(path, dpi=110)
+
+
+def _sensitivity_figure(summary, metric, path):
+    """The metric's point means against each swept key, a colour per scenario; the line is the mean
+    over the other keys at each value (or in eight bins of equal count, for sampled keys)."""
+    from matplotlib.figure import Figure
+
+    from ..metrics import UNITS
+
+    keys, kinds, scenarios = summary.keys, summary.manifest["kinds"], summary.manifest["scenarios"]
+    cols = min(len(keys), 3)
+    rows = math.ceil(len(keys) / cols)
+    fig = Figure(figsize=(4 * cols, 3.1 * rows + 0.4), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax, key in zip(axes, keys):
+        numeric = kinds[key] in ("int", "float")
+        labels = sorted(summary.points[key].unique(), key=str) if not numeric else None
+        for i, scenario in enumerate(scenarios):
+            table = summary.points[summary.points.scenario == scenario]
+            x = table[key].to_numpy(dtype=float) if numeric else np.array([labels.index(v) for v in table[key]], dtype=float)
+            y = table[metric].to_numpy()
+            ax.scatter(x, y, s=8, alpha=0.45, color=f"C{i}", label=scenario if len(scenarios) > 1 else None)
+            values = np.unique(x)
+            if values.size <= 12:
+                centres, means = values, [y[x == v].mean() for v in values]
+            else:
+                bins = np.array_split(np.argsort(x, kind="stable"), 8)
+                centres, means = [x[b].mean() for b in bins], [y[b].mean() for b in bins]
+            ax.plot(centres, means, "-", color=f"C{i}", lw=1.5)
+        positive = summary.points[metric].to_numpy()
+        if positive.min() > 0 and positive.max() > 20 * positive.min():
+            ax.set_yscale("log")
+        if not numeric:
+            ax.set_xticks(range(len(labels)), [str(v) for v in labels], fontsize=7)
+        ax.set_xlabel(key)
+        ax.set_ylabel(f"{metric} ({UNITS.get(metric, '')})", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(keys):]:
+        ax.set_visible(False)
+    if len(scenarios) > 1:
+        axes[0].legend(fontsize=7)
+    fig.suptitle(f"{summary.manifest['name']}: {metric} (mean over {summary.manifest['runs']} runs per point) against each swept key",
+                 fontsize=10)
+    fig.savefig(path, dpi=110)
+
+
+def write_report(out):
+    """Write ``out/report/``: ``report.md``, ``points.csv``, ``best.csv``, ``pareto.csv``, ``pareto.png`` and a
+    ``sensitivity-<metric>.png`` for each metric that changes over the design. The folder is replaced
+    whole. Returns the ``SweepSummary`` and the paths written."""
+    out = Path(out)
+    summary = summarise(out)
+    tmp = out / f".report-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        summary.points.to_csv(tmp / "points.csv", index=False)
+        summary.best.to_csv(tmp / "best.csv", index=False)
+        summary.pareto.to_csv(tmp / "pareto.csv", index=False)
+        figures = [tmp / "pareto.png"]
+        _pareto_figure(summary, figures[0])
+        if summary.keys:
+            for metric in dict.fromkeys(summary.best.metric):
+                figures.append(tmp / f"sensitivity-{metric}.png")
+                _sensitivity_figure(summary, metric, figures[-1])
+        (tmp / "report.md").write_text(_markdown(summary, figures))
+        final = out / "report"
+        old = out / f".report-old-{uuid.uuid4().hex[:8]}"
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary, sorted(final.iterdir())
+
+
+def console_tables(summary, metrics=("steady_tracking_rmse", "tracking_rmse", "peak_speed", "command_roughness", "chattering", "estimation_rmse")):
+    """Rich tables for the terminal (80 columns): per scenario the best point of the headline metrics,
+    the Pareto front, and the settings of the best points."""
+    from rich import box
+    from rich.table import Table
+
+    keys, short = summary.keys, _short_names(summary.keys)
+
+    def table(title, columns):
+        t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+        for i, col in enumerate(columns):
+            t.add_column(col, justify="left" if i == 0 and col != "point" else "right", no_wrap=True)
+        return t
+
+    tables = []
+    for scenario in summary.manifest["scenarios"]:
+        best = summary.best[(summary.best.scenario == scenario) & summary.best.metric.isin(metrics)]
+        t = table(f"{scenario}: best point per metric, {summary.manifest['runs']} runs a point",
+                  ("metric", "mean", "95% interval", "point", "ahead by"))
+        for _, r in best.iterrows():
+            margin = ""
+            if r.get("margin") == r.get("margin"):  # not NaN: there is a runner-up
+                margin = f"{r['margin']:.2g} ± {(r['margin_ci_high'] - r['margin_ci_low']) / 2:.1g}"
+            t.add_row(r.metric, f"{r['mean']:.3g}", f"[{r.ci_low:.3g}, {r.ci_high:.3g}]", str(int(r.point)), margin)
+        tables.append(t)
+        front = summary.pareto[summary.pareto.scenario == scenario]
+        t = table(f"{scenario}: Pareto front, peak speed against steady tracking error",
+                  ("point", "peak m/s", "steady m", *[short[k] for k in keys]))
+        for _, r in front.iterrows():
+            t.add_row(str(int(r.point)), f"{r.peak_speed:.3g}", f"{r.steady_tracking_rmse:.3g}", *[_fmt(r[k], 3) for k in keys])
+        tables.append(t)
+        named = sorted(set(best.point))
+        if keys and named:
+            t = table(f"{scenario}: settings of the best points", ("point", *[short[k] for k in keys]))
+            for _, r in summary.points[summary.points.point.isin(named)].iterrows():
+                t.add_row(str(int(r.point)), *[_fmt(r[k]) for k in keys])
+            tables.append(t)
+    return tables
