@@ -136,11 +136,11 @@ def test_dotted_and_quoted_keys_are_one_key(tmp_path):
     assert nested.points == quoted.points and nested.digest == quoted.digest
 
 
-def test_scenario_file_beside_the_sweep_file(tmp_path):
+def test_scenario_file_beside_the_sweep_file(tmp_path, monkeypatch):
     (tmp_path / "mine.toml").write_text(biotrack.load_scenario("line-4", {"T": 1.0}).to_toml())
     folder = tmp_path / "elsewhere"
     folder.mkdir()
-    os.chdir(folder)
+    monkeypatch.chdir(folder)
     s = sw.load_sweep(write(tmp_path, 'scenario = "mine.toml"\nruns = 2\nseed = 0\n[grid]\ncontroller.B = [2.0]\n'))
     assert s.scenario(0).T == 1.0
 

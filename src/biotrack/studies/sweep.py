@@ -413,20 +413,21 @@ def _warm_up(client, addresses, scenarios, seed):
 
 
 def _simulate_parts(work, seed):
-    """On a worker: [(point, scenario, [(lo, hi), ...])] -> [(point, lo, hi, {metric: values})].
-
-    Each point's ranges run as one batch; run i gives the same numbers in any batch.
+    """On a worker: [(point, scenario, [(lo, hi), ...])] -> ([(point, lo, hi, {metric: values})], wall
+    seconds, CPU seconds of the thread). Each point's ranges run as one batch; run i gives the same
+    numbers in any batch.
     """
     out = []
+    start, cpu = time.perf_counter(), time.thread_time()
     for point, sc, ranges in work:
         ids = np.concatenate([np.arange(lo, hi + 1) for lo, hi in ranges])
         per_run = simulate_metrics(sc, runs=ids, seed=seed).per_run
-        start = 0
+        first = 0
         for lo, hi in ranges:
             n = hi - lo + 1
-            out.append((point, lo, hi, {m: np.asarray(v[start : start + n], dtype=float) for m, v in per_run.items()}))
-            start += n
-    return out
+            out.append((point, lo, hi, {m: np.asarray(v[first : first + n], dtype=float) for m, v in per_run.items()}))
+            first += n
+    return out, time.perf_counter() - start, time.thread_time() - cpu
 
 
 def _ranges(runs, chunk):
@@ -544,6 +545,14 @@ class SweepOutcome:
     start_seconds: float
     warm_up_seconds: float
     sweep_seconds: float
+    worker_seconds: float
+    worker_cpu_seconds: float
+    client_cpu_seconds: float
+
+    @property
+    def busy(self):
+        """The share of the sweep's time the workers spent in their tasks."""
+        return self.worker_seconds / (self.sweep_seconds * self.workers) if self.sweep_seconds else 0.0
 
     def __str__(self):
         rate = f", {self.runs_written / self.sweep_seconds:.3g} runs/s" if self.runs_written else ""
@@ -598,13 +607,17 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
             f"{seconds_per_run * 1e3:.3g} ms a run on a worker")
         sweep_started = time.perf_counter()
         done = runs_done = 0
+        worker_seconds = worker_cpu_seconds = 0.0
+        client_cpu = time.process_time()
         if progress:
             progress(done, len(todo))
         futures = [client.submit(_simulate_parts, [(i, sweep.scenario(i), r) for i, r in task], sweep.seed, pure=False)
                    for task in tasks]
         for future in as_completed(futures):
             try:
-                parts = future.result()
+                parts, seconds, cpu = future.result()
+                worker_seconds += seconds
+                worker_cpu_seconds += cpu
             except Exception as exc:
                 client.cancel(futures)
                 raise SweepError(f"a task failed: {type(exc).__name__}: {exc}. The {done} parts written stay; "
@@ -617,8 +630,10 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
             if progress:
                 progress(done, len(todo))
         sweep_seconds = time.perf_counter() - sweep_started
+        client_cpu = time.process_time() - client_cpu
     return SweepOutcome(out, description, len(addresses), chunk, seconds_per_run, len(every), len(every) - len(todo),
-                        done, runs_done, len(tasks), start_seconds, warm_up_seconds, sweep_seconds)
+                        done, runs_done, len(tasks), start_seconds, warm_up_seconds, sweep_seconds, worker_seconds,
+                        worker_cpu_seconds, client_cpu)
 
 
 def _write_parquet(table, path):
