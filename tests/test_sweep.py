@@ -267,7 +267,7 @@ def test_report_best_settings_and_pareto_front(small):
         best = summary.best[summary.best.scenario == scenario].set_index("metric")
         assert {"steady_tracking_rmse", "peak_speed", "tracking_rmse"} <= set(best.index)
         for metric, row in best.iterrows():
-            pick = m[metric].idxmax() if metric == "measurements_used" else m[metric].idxmin()
+            pick = {"measurements_used": m[metric].idxmax(), "initial_speed_jump": m[metric].abs().idxmin()}.get(metric, m[metric].idxmin())
             assert row.point == pick and row["mean"] == pytest.approx(m[metric][pick], rel=1e-12)
             assert row.ci_low <= row["mean"] <= row.ci_high
             assert row.margin >= 0

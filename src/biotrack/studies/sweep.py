@@ -44,7 +44,8 @@ INSTALL = "pip install 'biotrack[sweep]'"
 FORMAT = 1
 PARETO = ("peak_speed", "steady_tracking_rmse")
 HIGHER_IS_BETTER = frozenset({"measurements_used"})
-"""Metrics where more is better; for every other one, less is."""
+NEARER_ZERO_IS_BETTER = frozenset({"initial_speed_jump"})
+"""Metrics where more is better, and where nearer 0 is (a jump either way); for every other one, less is."""
 
 
 class MissingExtra(ImportError):
@@ -741,15 +742,19 @@ def _best_table(manifest, results, points):
             if table[m].max() - table[m].min() <= 1e-9 * table[m].abs().max():  # rounding alone
                 constant.setdefault(scenario, []).append(m)
                 continue
-            higher = m in HIGHER_IS_BETTER
-            order = table[m].sort_values(ascending=not higher, kind="stable").index
+            higher, nearer_zero = m in HIGHER_IS_BETTER, m in NEARER_ZERO_IS_BETTER
+            key = table[m].abs() if nearer_zero else table[m]
+            order = key.sort_values(ascending=not higher, kind="stable").index
             best = table.loc[order[0]]
-            row = {"scenario": scenario, "metric": m, "better": "higher" if higher else "lower", "point": int(best.point),
+            better = "higher" if higher else "nearer 0" if nearer_zero else "lower"
+            row = {"scenario": scenario, "metric": m, "better": better, "point": int(best.point),
                    **{k: best[k] for k in manifest["keys"]}, "mean": best[m], "ci_low": best[f"{m}_ci_low"], "ci_high": best[f"{m}_ci_high"]}
             if len(order) > 1:
                 runner = table.loc[order[1]]
                 a = results.loc[results.point == best.point].set_index("run")[m]
                 b = results.loc[results.point == runner.point].set_index("run")[m]
+                if nearer_zero:
+                    a, b = a.abs(), b.abs()
                 shared = a.index.intersection(b.index)
                 gap = (a[shared] - b[shared]) if higher else (b[shared] - a[shared])
                 s = Metrics({"gap": gap.to_numpy()}).summary()["gap"]
@@ -900,6 +905,8 @@ def _sensitivity_figure(summary, metric, path):
                 bins = np.array_split(np.argsort(x, kind="stable"), 8)
                 centres, means = [x[b].mean() for b in bins], [y[b].mean() for b in bins]
             ax.plot(centres, means, "-", color=f"C{i}", lw=1.5)
+        if numeric and summary.points[key].min() > 0 and summary.points[key].max() >= 100 * summary.points[key].min():
+            ax.set_xscale("log")  # keys over decades, such as noise variances
         positive = summary.points[metric].to_numpy()
         if positive.min() > 0 and positive.max() > 20 * positive.min():
             ax.set_yscale("log")
