@@ -194,6 +194,9 @@ def _sweep_errors(fn):
         except SweepError as exc:
             click.echo(f"error: {exc}", err=True)
             sys.exit(1)
+        except KeyboardInterrupt:
+            click.echo("interrupted: the parts written stay, and --resume finishes the sweep", err=True)
+            sys.exit(130)
 
     return wrapper
 

@@ -251,56 +251,63 @@ class Sweep:
                     _fail(source, f"{key} is set in both {owner[key]} and {section}")
                 owner[key] = section
 
-        resolved, bases = [], []
-        for s in scenarios:
-            local = None if folder is None else Path(folder) / s
-            path = str(local) if s not in shipped_names("scenarios") and local is not None and local.is_file() else s
-            try:
-                bases.append(load_scenario(path, common))
-            except ValueError as exc:
-                _fail(source, f"{exc}{' (with the keys of [common])' if common else ''}")
-            resolved.append(path)
-
-        sampled = [{}]
-        if sample:
-            section, n, design_seed, bounds = sample
-            integer = {}
-            for key in bounds:
-                values = {_lookup(base.to_dict(), key) for base in bases}
-                if any(v is not None and not _is_number(v) for v in values):
-                    _fail(source, f"{section}.{key} must be a numeric scenario key, but the scenarios hold {sorted(map(repr, values))}")
-                integer[key] = any(_is_int(v) for v in values)
-                if integer[key] and not all(_is_int(b) for b in bounds[key]):
-                    _fail(source, f"{section}.{key} is an integer key: its [low, high] must be integers, got {list(bounds[key])}")
-            sampled = _draw(section, n, design_seed, bounds, integer)
+        resolved, bases = _scenarios(source, scenarios, common, folder)
+        sampled = _sample_points(source, sample, bases) if sample else [{}]
         combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
         keys = tuple(grid) + (tuple(sample[3]) if sample else ())
-
         points, built = [], []
         for s, path in zip(scenarios, resolved):
-            for g in combos:
-                for r in sampled:
-                    values = {**g, **r}
-                    try:
-                        sc = load_scenario(path, {**common, **values})
-                    except ValueError as exc:
-                        shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
-                        _fail(source, f"point {len(points)} ({shown}): {exc}")
-                    held = sc.to_dict()
-                    settings = {k: (values[k] if _lookup(held, k) is None else _lookup(held, k)) for k in keys}
-                    points.append(Point(len(points), s, settings))
-                    built.append(sc)
+            for values in ({**g, **r} for g in combos for r in sampled):
+                try:
+                    sc = load_scenario(path, {**common, **values})
+                except ValueError as exc:
+                    shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                    _fail(source, f"point {len(points)} ({shown}): {exc}")
+                held = sc.to_dict()  # the values as the scenario holds them (2 -> 2.0 for a float key)
+                settings = {k: values[k] if _lookup(held, k) is None else _lookup(held, k) for k in keys}
+                points.append(Point(len(points), s, settings))
+                built.append(sc)
         kinds = {k: _kind([p.settings[k] for p in points]) for k in keys}
         design = {"grid": grid}
         if sample:
             design[sample[0]] = {"n": sample[1], "design_seed": sample[2], **{k: list(b) for k, b in sample[3].items()}}
-        # the digest: what the sweep says (keys dotted however the file wrote them) and the scenarios it ran on
-        said = {"name": name, "description": description, "scenarios": scenarios, "runs": runs, "seed": seed,
-                "chunk": chunk, "common": common, "design": design}
+        # the digest: what the sweep says (keys dotted however the file wrote them), the scenarios it
+        # starts from and every point drawn (so that another scipy's Latin hypercube is another sweep)
+        said = {"name": name, "description": description, "runs": runs, "seed": seed, "chunk": chunk, "common": common,
+                "design": design, "points": [[p.scenario, p.settings] for p in points]}
         content = {"sweep": said, "scenarios": [base.to_dict() for base in bases]}
         digest = hashlib.sha256(json.dumps(content, sort_keys=True, default=repr).encode()).hexdigest()
         return cls(name, description, tuple(scenarios), runs, seed, chunk, common, keys, kinds, design,
                    tuple(points), digest, tuple(built))
+
+
+def _scenarios(source, names, common, folder):
+    """(path or shipped name, scenario with the common keys) of each named scenario; a file is looked
+    for beside the sweep file."""
+    resolved, bases = [], []
+    for name in names:
+        local = None if folder is None else Path(folder) / name
+        path = str(local) if name not in shipped_names("scenarios") and local is not None and local.is_file() else name
+        try:
+            bases.append(load_scenario(path, common))
+        except ValueError as exc:
+            _fail(source, f"{exc}{' (with the keys of [common])' if common else ''}")
+        resolved.append(path)
+    return resolved, bases
+
+
+def _sample_points(source, sample, bases):
+    """The points of a [random] or [lhs] section; a key the scenarios hold as an integer draws integers."""
+    section, n, design_seed, bounds = sample
+    integer = {}
+    for key in bounds:
+        values = [_lookup(base.to_dict(), key) for base in bases]
+        if any(v is not None and not _is_number(v) for v in values):
+            _fail(source, f"{section}.{key} must be a numeric scenario key, but the scenarios hold {', '.join(map(repr, values))}")
+        integer[key] = any(_is_int(v) for v in values)
+        if integer[key] and not all(_is_int(b) for b in bounds[key]):
+            _fail(source, f"{section}.{key} is an integer key: its [low, high] must be integers, got {list(bounds[key])}")
+    return _draw(section, n, design_seed, bounds, integer)
 
 
 def shipped_sweeps():
@@ -355,6 +362,19 @@ def _check_workers(client, log):
     return facts
 
 
+def _patient_nanny():
+    """Dask's Nanny, giving its worker 30 s to exit on close instead of 4: a worker that compiled the
+    kernels takes a second or more to exit (freeing the compiler), more on a busy machine, and would
+    otherwise be killed with a warning."""
+    from distributed import Nanny
+
+    class PatientNanny(Nanny):
+        async def close(self, timeout=30, reason="nanny-close"):
+            return await super().close(timeout=timeout, reason=reason)
+
+    return PatientNanny
+
+
 @contextmanager
 def _cluster(scheduler, workers):
     """(client, description) of the cluster at ``scheduler``, else of a new LocalCluster; the client is
@@ -375,7 +395,7 @@ def _cluster(scheduler, workers):
         return
     n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                      env={"BIOTRACK_THREADS": "1"}) as cluster, Client(cluster) as client:
+                      env={"BIOTRACK_THREADS": "1"}, worker_class=_patient_nanny()) as cluster, Client(cluster) as client:
         client.wait_for_workers(n, timeout=120)
         yield client, f"a LocalCluster of {n} worker processes on 127.0.0.1, one compiled thread each"
 
