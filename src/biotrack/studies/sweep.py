@@ -362,6 +362,17 @@ def _check_workers(client, log):
     return facts
 
 
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+"""Dask settings of the local cluster: no statistical profiler (it samples every worker thread 100
+times a second, and a task here is one compiled call), and the event-loop checks and system monitor
+at a slower pace. Idle, they cut a worker's CPU from about 21 to 4 ms a second and the scheduler's
+from 35 to 8, which on a busy machine is the share of the CPU the sweep does not get."""
+
+
 def _patient_nanny():
     """Dask's Nanny, giving its worker 30 s to exit on close instead of 4: a worker that compiled the
     kernels takes a second or more to exit (freeing the compiler), more on a busy machine, and would
@@ -393,9 +404,13 @@ def _cluster(scheduler, workers):
                 raise SweepError(f"the Dask scheduler at {scheduler} has no workers (waited 30 s)") from None
             yield client, f"the cluster at {scheduler} ({len(client.nthreads())} workers)"
         return
+    import dask
+
     n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                      env={"BIOTRACK_THREADS": "1"}, worker_class=_patient_nanny()) as cluster, Client(cluster) as client:
+    with dask.config.set(QUIET_CLUSTER), LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+        env={"BIOTRACK_THREADS": "1"}, worker_class=_patient_nanny(),
+    ) as cluster, Client(cluster) as client:
         client.wait_for_workers(n, timeout=120)
         yield client, f"a LocalCluster of {n} worker processes on 127.0.0.1, one compiled thread each"
 
