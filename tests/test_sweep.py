@@ -288,6 +288,17 @@ def test_cli_report(small):
     assert "line-noise: best point per metric" in done.stdout and "Pareto front" in done.stdout
 
 
+def test_a_sweep_without_a_design_is_one_point_a_scenario(tmp_path):
+    s = sw.load_sweep(write(tmp_path, 'scenario = ["line-4", "circle-1"]\nruns = 3\nseed = 2\n[common]\nT = 1.0\n'))
+    assert [p.settings for p in s.points] == [{}, {}] and s.keys == ()
+    outcome = sw.run_sweep(s, tmp_path / "out", workers=1)
+    frame = sw.load_results(outcome.out)
+    assert list(frame.columns[:3]) == ["point", "run", "scenario"] and len(frame) == 6
+    summary, written = sw.write_report(outcome.out)
+    assert summary.best.empty and set(summary.pareto.point) == {0, 1}
+    assert {p.name for p in written} == {"report.md", "best.csv", "pareto.csv", "points.csv", "pareto.png"}
+
+
 # ---- killed and resumed ----------------------------------------------------------------------------
 
 

@@ -795,7 +795,9 @@ def _best_table(manifest, results, points):
                 s = Metrics({"gap": gap.to_numpy()}).summary()["gap"]
                 row.update(runner_up=int(runner.point), margin=s["mean"], margin_ci_low=s["ci95"][0], margin_ci_high=s["ci95"][1])
             rows.append(row)
-    return pd.DataFrame(rows), constant
+    columns = ["scenario", "metric", "better", "point", *manifest["keys"], "mean", "ci_low", "ci_high",
+               "runner_up", "margin", "margin_ci_low", "margin_ci_high"]
+    return pd.DataFrame(rows, columns=columns), constant
 
 
 def _pareto_table(manifest, points):
