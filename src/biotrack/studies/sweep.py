@@ -29,6 +29,7 @@ import time
 import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -659,8 +660,7 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
                 raise SweepError(f"a task failed: {type(exc).__name__}: {exc}. The {done} parts written stay; "
                                  "rerun with --resume once it is fixed") from None
             for point, lo, hi, per_run in parts:
-                table = _part_table(sweep, point, lo, hi, per_run)
-                _write_whole(part_path(out, point, lo, hi, sweep.runs), lambda p: _write_parquet(table, p))
+                _write_whole(part_path(out, point, lo, hi, sweep.runs), partial(_write_parquet, _part_table(sweep, point, lo, hi, per_run)))
                 done += 1
                 runs_done += hi - lo + 1
             if progress:
@@ -846,7 +846,7 @@ def _md_table(header, rows):
 
 
 def _markdown(summary, figures):
-    from ..metrics import UNITS
+    from ..analysis.metrics import UNITS
 
     m = summary.manifest
     keys, short = summary.keys, _short_names(summary.keys)
@@ -865,8 +865,8 @@ def _markdown(summary, figures):
     for scenario in m["scenarios"]:
         best = summary.best[summary.best.scenario == scenario]
         lines += [f"## {scenario}", "", "### Best settings per metric", "",
-                  f"The point with the best mean of each metric, its 95% interval over the runs, and the paired margin by "
-                  f"which it beats the runner-up over the same runs (a margin whose interval holds 0 is a tie).", ""]
+                  "The point with the best mean of each metric, its 95% interval over the runs, and the paired margin by "
+                  "which it beats the runner-up over the same runs (a margin whose interval holds 0 is a tie).", ""]
         header = ["metric", "unit", "better", "point", *[short[k] for k in keys], "mean", "95% interval", "runner-up", "margin (95% interval)"]
         rows = []
         for _, r in best.iterrows():
@@ -893,7 +893,7 @@ def _markdown(summary, figures):
 def _pareto_figure(summary, path):
     from matplotlib.figure import Figure
 
-    from ..metrics import UNITS
+    from ..analysis.metrics import UNITS
 
     scenarios = summary.manifest["scenarios"]
     x_name, y_name = PARETO
@@ -920,7 +920,7 @@ def _sensitivity_figure(summary, metric, path):
     over the other keys at each value (or in eight bins of equal count, for sampled keys)."""
     from matplotlib.figure import Figure
 
-    from ..metrics import UNITS
+    from ..analysis.metrics import UNITS
 
     keys, kinds, scenarios = summary.keys, summary.manifest["kinds"], summary.manifest["scenarios"]
     cols = min(len(keys), 3)

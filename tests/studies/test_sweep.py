@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import require
 
 import biotrack
+from conftest import require
 
 distributed = require("distributed", "sweep")
 require("pyarrow", "sweep")
