@@ -14,17 +14,20 @@ def rng():
     return np.random.default_rng(12345)
 
 
-def _require(module):
-    """The optional part ``module``: a skip when it is missing, a failure under CI (env var CI set)."""
+def require(module, extra=None):
+    """Import an optional part of the test extra, or skip the tests that need it; under CI (``CI`` set),
+    where every extra is installed, a missing one fails instead. Called at a module's top level, it
+    skips the whole module."""
     try:
         return importlib.import_module(module)
     except ImportError as exc:
+        message = f"{module} is not installed ({exc})" + (f": pip install 'biotrack[{extra}]'" if extra else "")
         if os.environ.get("CI"):
-            pytest.fail(f"{module} is missing under CI ({exc}): the test extra must provide it", pytrace=False)
-        pytest.skip(f"{module} is not installed ({exc})")
+            pytest.fail(f"under CI every extra must be installed: {message}", pytrace=False)
+        pytest.skip(message, allow_module_level=True)
 
 
-@pytest.fixture(scope="session")
-def require():
-    """``require(module)`` imports an optional part of the test extra, or skips (fails under CI)."""
-    return _require
+@pytest.fixture(name="require", scope="session")
+def require_fixture():
+    """``require(module)`` as a fixture, for the tests that take it as an argument."""
+    return require
