@@ -8,7 +8,9 @@ the 1.8e308 of a float. A value outside is refused by the loader with the key, t
 (``check_scenario``), so no such value reaches the loop.
 
 ``BOUNDS`` maps a dotted key to its ``Bound``; every number of the key's value (a number, a vector or
-a matrix) must lie within it. Keys of a reference apply to the reference types that have them.
+a matrix) must lie within it. Keys of a reference apply to the reference types that have them. Limits
+on the commands (``limits.*``, the MPC's ``v_min``, ``v_max``, ``w_max``) have no bound: a command is
+clipped to them, so a large one only means "no limit".
 """
 
 import math
@@ -28,8 +30,8 @@ class Bound:
 
     def rule(self):
         if self.low > 0:
-            zero = " (or 0)" if self.zero_ok else ""
-            return f"between {_g(self.low)} and {_g(self.high)} in magnitude{zero}"
+            zero = ", or 0" if self.zero_ok else ""
+            return f"between {_g(self.low)} and {_g(self.high)}{zero}"
         return f"at most {_g(self.high)} in magnitude"
 
     def holds(self, x):
@@ -43,22 +45,21 @@ def _g(x):
     return f"{x:.0e}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
 
 
-LENGTH = Bound(1e6, "a position or length, m (1000 km; the laws hold position errors to that)")
-POSE = Bound(1e6, "a pose or pose offset, m, m, rad")
-SIZE = Bound(1e6, "a size the laws divide by, m (1 µm to 1000 km)", low=1e-6, zero_ok=False)
-ANGLE = Bound(1e6, "an angle, rad")
-SPEED = Bound(1e3, "a speed, m/s (1 km/s)")
-PATH_SPEED = Bound(1e3, "the path's speed, m/s (1 µm/s to 1 km/s)", low=1e-6, zero_ok=False)
-TURN_RATE = Bound(1e3, "a turn rate, rad/s")
-PATH_RATE = Bound(1e3, "the path's angular rate, rad/s (1e-6 to 1e3)", low=1e-6, zero_ok=False)
-ACCELERATION = Bound(1e6, "a rate of change of a command, m/s² or rad/s²")
+LENGTH = Bound(1e6, "a position or length in m: 1000 km, the laws hold position errors to that")
+POSE = Bound(1e6, "a pose or pose offset in m, m, rad")
+SIZE = Bound(1e6, "a size the laws divide by, in m: 1 µm to 1000 km", low=1e-6, zero_ok=False)
+ANGLE = Bound(1e6, "an angle in rad")
+PATH_SPEED = Bound(1e3, "the path's speed in m/s: 1 µm/s to 1 km/s", low=1e-6, zero_ok=False)
+TURN_RATE = Bound(1e3, "a turn rate in rad/s")
+PATH_RATE = Bound(1e3, "the path's angular rate in rad/s", low=1e-6, zero_ok=False)
 GAIN = Bound(1e6, "a gain or weight of a law")
-VARIANCE = Bound(1e12, "a variance, m² or rad² (a standard deviation of 1000 km)")
+VARIANCE = Bound(1e12, "a variance in m² or rad²: a standard deviation of 1000 km")
 SIGMA = Bound(1e6, "a sigma-point parameter")
-DOF = Bound(1e6, "degrees of freedom of a Student-t (1e-3 to 1e6)", low=1e-3)
-RELATIVE = Bound(10.0, "a relative size error (the true size at most 11 times the nominal)")
-TIME = Bound(1e6, "a time constant or planning step, s (11 days)")
-TIME_STEP = Bound(1e6, "a control step, s (1 µs and up)", low=1e-6, zero_ok=False)
+DOF = Bound(1e6, "degrees of freedom of a Student-t", low=1e-3, zero_ok=False)
+NOISE_DOF = Bound(1e6, "degrees of freedom of the noise, 0 for Gaussian")
+RELATIVE = Bound(10.0, "a relative size error: the true size at most 11 times the nominal")
+TIME = Bound(1e6, "a time constant or planning step in s: 11 days")
+TIME_STEP = Bound(1e6, "a control step in s: 1 µs and up", low=1e-6, zero_ok=False)
 COUNT = Bound(1e6, "a count of particles")
 
 BOUNDS = {
@@ -79,9 +80,6 @@ BOUNDS = {
     "controller.step": TIME,
     "controller.boundary_layer": LENGTH,
     "controller.lookahead": SIZE,
-    "controller.v_min": SPEED,
-    "controller.v_max": SPEED,
-    "controller.w_max": TURN_RATE,
     "filter.kappa": SIGMA,
     "filter.beta": SIGMA,
     "filter.Q": VARIANCE,
@@ -97,17 +95,13 @@ BOUNDS = {
     "disturbance.wheel_radius_error": RELATIVE,
     "disturbance.track_width_error": RELATIVE,
     "disturbance.heading_rate_bias": TURN_RATE,
-    "disturbance.process_dof": DOF,
-    "disturbance.measurement_dof": DOF,
+    "disturbance.process_dof": NOISE_DOF,
+    "disturbance.measurement_dof": NOISE_DOF,
     "disturbance.kick": POSE,
     "disturbance.start_std": POSE,
     "disturbance.estimate_offset": POSE,
     "faults.outlier_size": LENGTH,
     "faults.bias": POSE,
-    "limits.v_max": SPEED,
-    "limits.w_max": TURN_RATE,
-    "limits.dv_max": ACCELERATION,
-    "limits.dw_max": ACCELERATION,
 }
 """Dotted key -> its physical bound (see the README's table of keys)."""
 

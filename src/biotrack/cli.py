@@ -1,26 +1,51 @@
-"""The command line: parse, build the scenario, simulate, print or save. Nothing else lives here."""
+"""The command line: parse, build the scenario, simulate, print or save. Nothing else lives here.
+
+Exit codes: 0 done; 1 the work failed (a simulation that went non-finite, an experiment or figure of
+the report that failed, memory that ran out); 2 bad input (the message names the key or option and
+the rule; output paths are checked before any work); 130 interrupted (Ctrl-C).
+"""
 
 import functools
-import json
 import sys
 
 import click
 
+from . import interrupts
+from .resources import MAX_RUNS
 from .scenario import load_scenario, parse_value, shipped_scenarios
 
 
+class RunFailed(Exception):
+    """The work itself failed (exit 1), e.g. a simulation whose histories went non-finite."""
+
+
 def _clean_errors(fn):
-    """Bad input ends the command with its message and exit code 2, never a traceback."""
+    """Bad input ends the command with its message on one line and exit code 2, never a traceback;
+    Ctrl-C ends it with exit code 130 (never swallowed: ``interrupts.watch``)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with interrupts.watch():
+                return fn(*args, **kwargs)
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
         except ValueError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {_one_line(exc)}", err=True)
             sys.exit(2)
+        except RunFailed as exc:
+            click.echo(f"error: {_one_line(exc)}", err=True)
+            sys.exit(1)
+        except MemoryError:
+            click.echo("error: out of memory; lower --runs or T, or keep the metrics only (biotrack run --metrics-only)", err=True)
+            sys.exit(1)
 
     return wrapper
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split())
 
 
 def _overrides(pairs):
@@ -29,8 +54,14 @@ def _overrides(pairs):
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise ValueError(f"--set takes key=value, got {pair!r}")
-        out[key.strip()] = parse_value(value.strip())
+        try:
+            out[key.strip()] = parse_value(value.strip())
+        except ValueError as exc:
+            raise ValueError(f"--set {key.strip()}: {exc}") from None
     return out
+
+
+_FORCE = click.option("--force", is_flag=True, help="Replace existing output that is not a previous biotrack output.")
 
 
 @click.group()
@@ -48,39 +79,65 @@ def list_scenarios():
 
 @main.command()
 @click.argument("scenario")
-@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Monte Carlo runs.")
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1, max=MAX_RUNS), help="Monte Carlo runs.")
 @click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the scenario's).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
-@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
-@click.option("--save", type=click.Path(dir_okay=False, writable=True), help="Save the full result (.npz).")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object (strict: null, flagged, where a metric has no value).")
+@click.option("--save", type=click.Path(dir_okay=False), help="Save the full result (.npz).")
+@click.option("--metrics-only", is_flag=True,
+              help="Keep the metrics only (streaming: memory grows with the runs alone); no NEES/NIS, no --save.")
+@_FORCE
 @_clean_errors
-def run(scenario, runs, seed, settings, as_json, save):
+def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
-    from .sim.simulation import simulate
+    from . import resources, strict_json
+    from .analysis.metrics import MAY_BE_UNDEFINED
+    from .outputs import check_file
+    from .sim.simulation import simulate, simulate_metrics
 
-    sc = load_scenario(scenario, _overrides(settings))
-    result = simulate(sc, runs=runs, seed=seed)
-    metrics = result.metrics()
+    if save and metrics_only:
+        raise ValueError("--save keeps the histories, which --metrics-only does not: choose one")
     if save:
-        result.save(save)
-    replayable = sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
+        check_file(save, "--save", force)
+    sc = load_scenario(scenario, _overrides(settings))
+    replayable = not metrics_only and sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
+    resources.check_memory(sc, runs, histories=not metrics_only, consistency=replayable, runs_name="--runs")
+    if metrics_only:
+        result, metrics = None, simulate_metrics(sc, runs=runs, seed=seed)
+        for name, values in metrics.per_run.items():
+            if name not in MAY_BE_UNDEFINED and not all(map(_finite, values)):
+                raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite ({name} has no value); "
+                                "run it without --metrics-only to see where")
+    else:
+        result = simulate(sc, runs=runs, seed=seed)
+        where = result.non_finite()
+        if where:
+            raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite: {where}" + ("; nothing saved" if save else ""))
+        metrics = result.metrics()
+        if save:
+            result.save(save)
     consistency = result.consistency() if replayable else None  # NEES / NIS against chi-square
+    used_seed = sc.seed if seed is None else seed
     if as_json:
-        click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict(),
-                               "consistency": None if consistency is None else consistency.to_dict()}))
+        click.echo(strict_json.dumps({"scenario": sc.name, "runs": runs, "seed": used_seed, "metrics": metrics.to_dict(),
+                                      "consistency": None if consistency is None else consistency.to_dict()}))
         return
-    _print_table(sc, result, metrics)
+    _print_table(sc, runs, used_seed, metrics)
     if consistency is not None:
         click.echo(consistency.summary())
 
 
-def _print_table(sc, result, metrics):
+def _finite(x):
+    return x == x and abs(x) != float("inf")
+
+
+def _print_table(sc, runs, seed, metrics):
     from rich.console import Console
     from rich.table import Table
 
     from .analysis.metrics import UNITS
 
-    table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {result.runs} run(s), seed {result.seed}")
+    table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {runs} run(s), seed {seed}")
     for col in ("metric", "mean", "std", "95% CI of the mean", "unit"):
         table.add_column(col, justify="left" if col in ("metric", "unit") else "right", no_wrap=True)
     for name, s in metrics.summary().items():
@@ -101,21 +158,24 @@ def _print_table(sc, result, metrics):
 @click.option("--condition", "conditions", multiple=True, help="Only this condition (repeatable).")
 @click.option("--controller", "controllers", multiple=True, help="Only this controller (repeatable).")
 @click.option("--filter", "filters", multiple=True, help="Only this filter type (repeatable).")
+@_FORCE
 @_clean_errors
-def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters):
+def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters, force):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
     from rich.console import Console
     from rich.progress import Progress
 
     from .studies.compare import load_suite, run_suite
+    from .outputs import check_folder
 
+    check_folder(out, "--out", "comparison", force)
     s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
     overrides = _overrides(settings)
     cells = len(s.cells(overrides))
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{s.name}: {cells} cells x {runs or s.runs} runs", total=cells)
         result = run_suite(s, runs=runs, seed=seed, overrides=overrides, jobs=jobs, progress=lambda cell: bar.advance(task))
-    written = result.save(out, figures=not no_figures)
+    written = result.save(out, figures=not no_figures, force=force)
     console = Console()
     console.print(_ranks_table(result))
     for path in written:
@@ -135,18 +195,21 @@ def _ranks_table(result):
 
 
 @main.command()
-@click.option("--out", default="biotrack-report", show_default=True, type=click.Path(file_okay=False, writable=True),
-              help="Folder for the report, figures and metrics.")
+@click.option("--out", default="biotrack-report", show_default=True, type=click.Path(file_okay=False),
+              help="Folder for the report, figures and metrics (replaced whole when complete).")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per noise setting.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Processes to spread the simulations over (worth it for large --runs). The numbers do not depend on it.")
+@_FORCE
 @_clean_errors
-def reproduce(out, runs, seed, jobs):
+def reproduce(out, runs, seed, jobs, force):
     """Rerun every experiment of the thesis and write the report (Markdown, HTML, figures, metrics)."""
+    from .outputs import check_folder
     from .report.console import run as run_report
 
-    report = run_report(out, runs, seed, workers=jobs)
+    check_folder(out, "--out", "report", force)
+    report = run_report(out, runs, seed, workers=jobs, force=force)
     sys.exit(0 if report.ok else 1)
 
 
@@ -154,17 +217,19 @@ def reproduce(out, runs, seed, jobs):
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per arm.")
 @click.option("--seed", default=1, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field in every arm, e.g. T=5.")
-@click.option("--out", type=click.Path(dir_okay=False, writable=True), help="Also write the Markdown to this file.")
+@click.option("--out", type=click.Path(dir_okay=False), help="Also write the Markdown to this file.")
+@_FORCE
 @_clean_errors
-def future_work(runs, seed, settings, out):
+def future_work(runs, seed, settings, out, force):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
     the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
-    from pathlib import Path
-
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
+    from .outputs import check_file, write_text
 
+    if out:
+        check_file(out, "--out", force)
     text = to_markdown(answer(runs=runs, seed=seed, overrides=_overrides(settings)))
     if out:
-        Path(out).write_text(text + "\n")
+        write_text(out, text + "\n")
     click.echo(text)

@@ -385,6 +385,7 @@ class Scenario:
     def _from_dict(cls, doc):
         if not isinstance(doc, dict):
             raise ValueError("a scenario must be a table")
+        _check_depth(doc)
         doc = dict(doc)
         sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
                     "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits}
@@ -454,11 +455,34 @@ def apply_overrides(doc, overrides):
 
 
 def parse_value(text):
-    """A ``--set`` value: a TOML value (number, list, true/false, quoted string) or else a bare string."""
+    """A ``--set`` value: a TOML value (number, list, true/false, quoted string) or else a bare string.
+
+    A value nested more than ``MAX_DEPTH`` deep is refused (a ValueError), as in a file."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ValueError(f"the value nests lists or tables too deeply (at most {MAX_DEPTH} levels)") from None
+    _check_depth({"v": value}, lambda path: "the value")
+    return value
+
+
+MAX_DEPTH = 8
+"""The deepest nesting of tables and lists a scenario or suite document may have (a matrix in a table
+in the document is 3 deep)."""
+
+
+def _check_depth(doc, name=lambda path: ".".join(path)):
+    """Refuse (ValueError naming the key) a document nested deeper than ``MAX_DEPTH``, without recursion."""
+    stack = [(doc, (), 0)]
+    while stack:
+        value, path, depth = stack.pop()
+        if isinstance(value, (dict, list, tuple)):
+            if depth >= MAX_DEPTH:
+                raise ValueError(f"{name(path)} nests lists or tables too deeply (at most {MAX_DEPTH} levels)")
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            stack.extend((v, path + (str(k),) if isinstance(value, dict) else path, depth + 1) for k, v in items)
 
 
 def shipped_names(folder):
@@ -473,8 +497,9 @@ def read_document(folder, kind, name_or_path):
     ``kind`` ("scenario", "suite") names the thing in the errors.
     """
     text = str(name_or_path)
+    plain = isinstance(name_or_path, str) and re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", text) and ".." not in text
     shipped = resources.files("biotrack") / folder / f"{text}.toml"
-    if shipped.is_file():
+    if plain and shipped.is_file():  # a shipped name is a plain name: never a path out of the folder
         source, content = repr(text), shipped.read_text()
     elif Path(text).is_file():
         source = f"file '{text}'"
@@ -485,9 +510,16 @@ def read_document(folder, kind, name_or_path):
     else:
         raise ValueError(f"{kind} {text!r}: no such shipped {kind} ({', '.join(shipped_names(folder))}) or file")
     try:
-        return source, tomllib.loads(content)
+        doc = tomllib.loads(content)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{kind} {source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{kind} {source}: nests lists or tables too deeply (at most {MAX_DEPTH} levels)") from None
+    try:
+        _check_depth(doc)
+    except ValueError as exc:
+        raise ValueError(f"{kind} {source}: {exc}") from None
+    return source, doc
 
 
 def shipped_scenarios():

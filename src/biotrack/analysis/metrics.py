@@ -58,6 +58,10 @@ METRICS = {
 }
 """Each metric's name and its per-run value; positions in metres, speeds in m/s, headings in rad."""
 
+MAY_BE_UNDEFINED = ("measurement_rmse", "measurement_heading_rmse", "command_roughness")
+"""Metrics that have no value (NaN) in some sound runs: the raw measurement's errors when every reading
+after the first was dropped, and the roughness of a run of one step (no change of command to measure)."""
+
 UNITS = {
     "peak_speed": "m/s",
     "initial_speed_jump": "m/s",

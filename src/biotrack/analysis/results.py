@@ -1,6 +1,7 @@
 """The record a simulation returns: every signal of every run and step, with save/load and a dataframe."""
 
 import json
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -8,6 +9,43 @@ import numpy as np
 
 _SIGNAL = "signal:"  # the prefix of a plant signal's array in a saved result
 _FORMAT = "biotrack-result-1"
+_OPTIONAL = ("v_s", "measurement_status", "injected_faults")
+_FINITE = ("time", "reference", "v_d", "w_d", "true_pose", "estimate", "covariance", "v", "w", "wheel_speeds", "v_s")
+"""Arrays that hold no NaN in a sound result (a measurement may: a dropped reading is NaN)."""
+_IN_LOOP_ORDER = ("v", "w", "v_s", "wheel_speeds", "true_pose", "estimate", "covariance")
+"""The histories in the order a step of the loop makes them: the first non-finite one is where it went wrong."""
+
+
+class ResultFileError(ValueError):
+    """A file that is not a sound biotrack result (``SimResult.load``)."""
+
+
+def _layout(runs, steps):
+    """Each array's shape and dtype kind ("f": float64, "i": integer, "b": int8) for runs and steps."""
+    times = steps + 1
+    return {
+        "run_ids": ((runs,), "i"), "time": ((times,), "f"), "reference": ((times, 3), "f"), "v_d": ((times,), "f"),
+        "w_d": ((times,), "f"), "true_pose": ((runs, times, 3), "f"), "measurement": ((runs, times, 3), "f"),
+        "estimate": ((runs, times, 3), "f"), "covariance": ((runs, times, 3, 3), "f"), "v": ((runs, steps), "f"),
+        "w": ((runs, steps), "f"), "wheel_speeds": ((runs, steps, 2), "f"), "v_s": ((runs, steps), "f"),
+        "measurement_status": ((runs, times), "b"), "injected_faults": ((runs, times), "b"),
+    }
+
+
+def _header(zf, info):
+    """(shape, dtype) of an .npy member from its header alone, checked against its declared size."""
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+        if read is None:
+            raise ValueError(f"an .npy version {version} that biotrack does not write")
+        shape, _, dtype = read(fh, max_header_size=10_000)
+        offset = fh.tell()
+    if dtype.hasobject:
+        raise ValueError("holds Python objects (biotrack never writes them; they would need pickle)")
+    if info.file_size != offset + dtype.itemsize * int(np.prod(shape, dtype=object)):
+        raise ValueError(f"declares {info.file_size} bytes for an array of shape {shape}")
+    return shape, dtype
 
 
 @dataclass(frozen=True)
@@ -83,23 +121,116 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
 
     # ---- files -----------------------------------------------------------------------------------
 
+    def non_finite(self):
+        """Where the first non-finite number of the histories is, as a sentence; None when all are finite.
+
+        The histories are searched in the order a step makes them (command, plant, filter), so the
+        sentence names what went wrong first: "run 3 went non-finite at step 17 (t = 0.17 s): v is nan".
+        """
+        first = None
+        for name in _IN_LOOP_ORDER:
+            values = getattr(self, name)
+            if values is None:
+                continue
+            bad = ~np.isfinite(values.reshape(values.shape[0], values.shape[1], -1)).all(axis=2)
+            if not bad.any():
+                continue
+            runs, steps = np.nonzero(bad)
+            k = int(steps.min())
+            i = int(runs[steps == k][0])
+            if first is None or k < first[0]:
+                first = (k, i, name, np.ravel(values[i, k])[~np.isfinite(np.ravel(values[i, k]))][0])
+        if first is None:
+            return None
+        k, i, name, value = first
+        return (f"run {int(self.run_ids[i])} went non-finite at step {k} (t = {self.time[k]:g} s): "
+                f"{name} is {value}")
+
     def save(self, path):
-        """Write to a compressed ``.npz`` file (the scenario travels along as TOML-ready JSON)."""
+        """Write to a compressed ``.npz`` file (the scenario travels along as TOML-ready JSON), whole or not
+        at all: under a temporary name in the same folder, renamed over ``path`` when complete."""
+        from ..outputs import atomic_file
+
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
         arrays.update({_SIGNAL + name: values for name, values in self.plant_signals.items()})
         meta = {"format": _FORMAT, "scenario": self.scenario, "seed": self.seed}
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, _meta=np.array(json.dumps(meta)), **arrays)
+        with atomic_file(path) as fh:
+            np.savez_compressed(fh, _meta=np.array(json.dumps(meta, allow_nan=False)), **arrays)
 
     @classmethod
-    def load(cls, path):
-        with np.load(Path(path), allow_pickle=False) as data:
-            meta = json.loads(str(data["_meta"]))
-            if meta.get("format") != _FORMAT:
-                raise ValueError(f"{path}: not a biotrack result file")
-            arrays = {name: data[name] for name in data.files if name != "_meta" and not name.startswith(_SIGNAL)}
-            signals = {name[len(_SIGNAL) :]: data[name] for name in data.files if name.startswith(_SIGNAL)}
-        return cls(scenario=meta["scenario"], seed=meta["seed"], plant_signals=signals, **arrays)
+    def load(cls, path, max_bytes=None):
+        """Read a file ``save`` wrote. Anything else raises ``ResultFileError`` (a ``ValueError``) saying
+        what is wrong: not an archive, unknown or missing arrays, a dtype, shape or size that does not
+        fit, non-finite histories, or more bytes than ``max_bytes`` (default: the memory available), read
+        from the archive's declared sizes before anything is decompressed. Never unpickles."""
+        try:
+            return cls._load(Path(path), max_bytes)
+        except ResultFileError:
+            raise
+        except (ValueError, KeyError, TypeError, EOFError, OSError, RecursionError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+            if isinstance(exc, FileNotFoundError):
+                raise
+            raise ResultFileError(f"{path}: not a sound biotrack result file: {exc}") from None
+
+    @classmethod
+    def _load(cls, path, max_bytes):
+        from ..resources import available_memory
+
+        def fail(message):
+            raise ResultFileError(f"{path}: not a sound biotrack result file: {message}")
+
+        if not zipfile.is_zipfile(path):
+            fail("not an .npz archive")
+        with zipfile.ZipFile(path) as zf:
+            infos = {info.filename: info for info in zf.infolist()}
+            names = {n[:-4] for n in infos if n.endswith(".npy")}
+            signal_names = {n for n in names if n.startswith(_SIGNAL)}
+            names -= signal_names
+            known = {f.name for f in fields(cls)} - {"scenario", "seed", "plant_signals"}
+            if len(names) + len(signal_names) != len(infos) or not names <= known | {"_meta"}:
+                fail(f"unknown members {sorted(set(infos) - {n + '.npy' for n in known | {'_meta'}})}")
+            missing = (known - set(_OPTIONAL)) | {"_meta"}
+            if not missing <= names:
+                fail(f"missing arrays {sorted(missing - names)}")
+            limit = available_memory() if max_bytes is None else max_bytes
+            total = sum(info.file_size for info in infos.values())  # as declared: nothing read yet
+            if limit is not None and total > limit:
+                fail(f"its arrays declare {total} bytes, more than the {limit} allowed")
+            headers = {name: _header(zf, infos[name + ".npy"]) for name in names | signal_names}
+            shape, dtype = headers.pop("_meta")
+            if shape != () or dtype.kind != "U" or dtype.itemsize > 4 * 10**7:
+                fail("its metadata is not one string")
+            meta = json.loads(str(np.lib.format.read_array(zf.open(infos["_meta.npy"]), allow_pickle=False)))
+            if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                fail(f"its format is not {_FORMAT!r}")
+            seed, scenario = meta.get("seed"), meta.get("scenario")
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 or not isinstance(scenario, dict):
+                fail("its metadata needs a scenario (a table) and a seed (an integer >= 0)")
+            pose_shape, command_shape = headers["true_pose"][0], headers["v"][0]
+            if len(pose_shape) != 3 or len(command_shape) != 2 or min(pose_shape[0], command_shape[1]) < 1:
+                fail(f"true_pose has shape {pose_shape} and v {command_shape}: not (runs, steps + 1, 3) and (runs, steps)")
+            runs, steps = pose_shape[0], command_shape[1]
+            layout = _layout(runs, steps)
+            for name, (shape, dtype) in headers.items():
+                want, kind = layout.get(name, ((runs, steps), "f"))  # a plant signal: one value per step
+                if shape != want:
+                    fail(f"{name} has shape {shape}; {runs} runs of {steps} steps give {want}")
+                if (kind == "f" and dtype != np.float64) or (kind == "b" and dtype != np.int8) or (kind == "i" and dtype.kind not in "iu"):
+                    fail(f"{name} has dtype {dtype}")
+            arrays = {name: np.lib.format.read_array(zf.open(infos[name + ".npy"]), allow_pickle=False) for name in headers}
+        from ..scenario import Scenario
+
+        try:
+            sc = Scenario.from_dict(scenario, source="of the file")
+        except ValueError as exc:
+            fail(str(exc))
+        if sc.steps != steps:
+            fail(f"its scenario has {sc.steps} steps, its arrays {steps}")
+        for name in _FINITE:
+            if name in arrays and not np.all(np.isfinite(arrays[name])):
+                fail(f"{name} holds non-finite values")
+        signals = {name[len(_SIGNAL):]: arrays.pop(name) for name in signal_names}
+        return cls(scenario=scenario, seed=seed, plant_signals=signals, **arrays)
 
     # ---- tables ----------------------------------------------------------------------------------
 

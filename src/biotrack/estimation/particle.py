@@ -183,7 +183,7 @@ class ParticleFilter(Filter):
         """Particles drawn from N(x0, P0) per run, equally weighted."""
         x, P = self._inputs(x0, P0)
         ids = run_ids(runs, x.shape[0])
-        seeds = np.full(ids.size, seed, dtype=np.uint64)
+        seeds = np.full(ids.size, int(seed), dtype=object)  # Python ints: seeds of any size, as SeedSequence takes
         step = np.zeros(ids.size, dtype=np.int64)
         normals, uniforms = self._draws(ids, seeds, step)
         angles = self.model.state_angles

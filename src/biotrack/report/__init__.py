@@ -81,24 +81,31 @@ def _unique(simulations):
     return list(seen.values())
 
 
-def reproduce(out="biotrack-report", config=None, sections=None, progress=None, workers=1, draw_figures=True) -> Report:
+def reproduce(out="biotrack-report", config=None, sections=None, progress=None, workers=1, draw_figures=True,
+              force=False) -> Report:
     """Run the report's experiments and write the report into folder ``out``; returns the ``Report``.
 
     ``config`` is a ``ReportConfig`` (runs, seed, sweep); ``sections`` a list of ``SectionBuilder``
     (default ``SECTIONS``); ``progress`` a ``Progress``; ``workers`` the number of processes the
     simulations are spread over (the numbers do not depend on it); ``draw_figures=False`` writes the
     numbers and the text without figures (the metrics files are the same). A failed simulation or figure does not stop
-    the others: it is recorded, and ``Report.ok`` is False.
+    the others: it is recorded, and ``Report.ok`` is False; an interrupt (Ctrl-C) stops everything.
+
+    ``out`` is checked before any work: it may be missing (its parent is created), empty or a previous
+    biotrack report; a folder of other files is written into only with ``force``. The report is made in a
+    folder beside ``out`` that takes its place when complete (``biotrack.outputs.staged_folder``), so
+    ``out`` holds the previous complete report or this one, never a mix of both.
     """
-    from .. import __version__
+    from .. import __version__, interrupts
+    from ..outputs import check_folder, staged_folder
     from . import figures, render
 
     config = config or ReportConfig()
     sections = SECTIONS if sections is None else sections
     progress = progress or Progress()
     out = Path(out)
-    figure_dir = out / "figures"
-    figure_dir.mkdir(parents=True, exist_ok=True)
+    out.resolve().parent.mkdir(parents=True, exist_ok=True)
+    check_folder(out, "out", "report", force)
     report = Report(config=config, out=out, version=__version__)
 
     simulations = _unique(sim for builder in sections for sim in builder.simulations(config))
@@ -110,24 +117,30 @@ def reproduce(out="biotrack-report", config=None, sections=None, progress=None, 
 
     blocks = [f for s in report.sections for f in s.figures] if draw_figures else []
     progress.figures([f.name for f in blocks])
-    for block in blocks:
-        try:
-            fig = block.draw()
-            report.figure_files[block.name] = figures.save(fig, figure_dir, block.name)
-            progress.figure_done(block.name)
-        except Exception as exc:  # noqa: BLE001 - one broken figure must not lose the report
-            report.figure_errors[block.name] = f"{type(exc).__name__}: {exc}"
-            progress.figure_done(block.name, report.figure_errors[block.name])
+    with staged_folder(out, "report", force) as stage:
+        figure_dir = stage / "figures"
+        figure_dir.mkdir()
+        for block in blocks:
+            interrupts.check()
+            try:
+                fig = block.draw()
+                report.figure_files[block.name] = figures.save(fig, figure_dir, block.name)
+                progress.figure_done(block.name)
+            except Exception as exc:  # noqa: BLE001 - one broken figure must not lose the report
+                interrupts.check()  # ... but an interrupt is not a broken figure
+                report.figure_errors[block.name] = f"{type(exc).__name__}: {exc}"
+                progress.figure_done(block.name, report.figure_errors[block.name])
 
-    texts = {
-        "metrics.csv": render.metrics_csv(report),
-        "metrics.json": render.metrics_json(report),
-        "sweep.csv": render.sweep_csv(report),
-        "report.md": render.markdown(report),
-        "report.html": render.to_html(report, figure_dir),
-    }
-    for name, text in texts.items():
-        if text is not None:
-            (out / name).write_text(text, encoding="utf-8")
-            report.files.append(out / name)
+        texts = {
+            "metrics.csv": render.metrics_csv(report),
+            "metrics.json": render.metrics_json(report),
+            "sweep.csv": render.sweep_csv(report),
+            "report.md": render.markdown(report),
+            "report.html": render.to_html(report, figure_dir),
+        }
+        for name, text in texts.items():
+            if text is not None:
+                (stage / name).write_text(text, encoding="utf-8")
+                report.files.append(out / name)
+        interrupts.check()
     return report

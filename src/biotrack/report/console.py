@@ -85,7 +85,7 @@ def summary_table(report, builders, seconds):
     return table
 
 
-def run(out, runs, seed, workers=1, sections=None):
+def run(out, runs, seed, workers=1, sections=None, force=False):
     """``biotrack reproduce``: the report with a progress bar and a summary; returns the ``Report``."""
     from . import SECTIONS, ReportConfig, reproduce
 
@@ -94,7 +94,7 @@ def run(out, runs, seed, workers=1, sections=None):
     console = Console()
     start = time.perf_counter()
     with RichProgress(runs, Console(stderr=True)) as progress:
-        report = reproduce(out, config, builders, progress, workers=workers)
+        report = reproduce(out, config, builders, progress, workers=workers, force=force)
     seconds = time.perf_counter() - start
     console.print(summary_table(report, builders, seconds))
     ran = sum(o.ok for o in report.outcomes.values())

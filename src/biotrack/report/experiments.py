@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import interrupts
 from ..analysis.metrics import Metrics
 from ..robot import tracking_error
 from ..scenario import load_scenario
@@ -68,6 +69,7 @@ def run_simulation(simulation, runs, seed):
         return Outcome(simulation, result=result, metrics=result.metrics(), consistency=consistency,
                        seconds=time.perf_counter() - start)
     except Exception as exc:  # noqa: BLE001 - one failed experiment must not stop the others
+        interrupts.check()  # ... but an interrupt is never recorded as a failure
         return Outcome(simulation, error=f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - start)
 
 
@@ -89,25 +91,24 @@ def run_simulations(simulations, runs, seed, on_start=None, on_done=None, worker
     outcomes = {}
     if workers <= 1:
         for sim in unique:
+            interrupts.check()
             if on_start:
                 on_start(sim)
             outcomes[sim.key] = run_simulation(sim, runs, seed)
             if on_done:
                 on_done(outcomes[sim.key])
         return outcomes
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(run_simulation, sim, runs, seed): sim for sim in unique}
-        for future in as_completed(futures):
-            try:
-                outcome = future.result()
-            except Exception as exc:  # noqa: BLE001 - a worker that died takes only its simulation down
-                outcome = Outcome(futures[future], error=f"{type(exc).__name__}: {exc}")
-            outcomes[outcome.simulation.key] = outcome
-            if on_done:
-                on_done(outcome)
+    def collect(index, future):
+        try:
+            outcome = future.result()
+        except Exception as exc:  # noqa: BLE001 - a worker that died takes only its simulation down
+            outcome = Outcome(unique[index], error=f"{type(exc).__name__}: {exc}")
+        outcomes[outcome.simulation.key] = outcome
+        if on_done:
+            on_done(outcome)
+
+    interrupts.run_in_processes(run_simulation, [(sim, runs, seed) for sim in unique], workers, collect)
     return {sim.key: outcomes[sim.key] for sim in unique}
 
 

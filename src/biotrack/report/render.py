@@ -10,8 +10,8 @@ import io
 import json
 import re
 
-import numpy as np
 
+from .. import strict_json
 from .document import Figure, Table, Text
 
 THESIS = ("*A novel tracking control of mobile robots based on bioinspired neural dynamics and unscented Kalman filter* "
@@ -188,17 +188,6 @@ def to_html(report, figure_dir):
 # ---- metrics files ---------------------------------------------------------------------------------------
 
 
-def _plain(value):
-    """numpy scalars and arrays as JSON values."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, np.floating):
-        return float(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def metrics_rows(report):
     """One row per simulation and metric: mean, std and the 95% interval of the mean over its runs."""
     from ..analysis.metrics import UNITS
@@ -254,4 +243,4 @@ def metrics_json(report):
             for key, o in report.outcomes.items()
         },
     }
-    return json.dumps(doc, indent=1, default=_plain) + "\n"
+    return strict_json.dumps(doc, indent=1) + "\n"

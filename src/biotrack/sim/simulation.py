@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import resources
 from ..analysis.metrics import Metrics
 from ..analysis.results import SimResult
 from ..control import check_controller
@@ -66,6 +67,7 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     your own (``docs/extending.md``, ``biotrack.plants.protocol``); the controller is checked first.
     """
     sc, ids, seed = _setup(scenario, runs, seed)
+    resources.check_memory(sc, ids.size, controller=controller, filter=filter, plant=plant)
     steps, dt = sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     ref = sc.reference.sample(time)
@@ -178,6 +180,7 @@ def simulate_metrics(scenario: "Scenario | str | os.PathLike", runs: "int | Sequ
     have run through ``simulate`` ``chunk`` runs at a time.
     """
     sc, ids, seed = _setup(scenario, runs, seed)
+    resources.check_memory(sc, ids.size, histories=False, chunk=chunk)
     controller = sc.controller.build()
     filt = sc.filter.build(sc.noise)
     if cycle.compiled_path(controller, filt, sc.plant):

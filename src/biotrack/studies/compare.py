@@ -17,12 +17,12 @@ import dataclasses
 import math
 import os
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .. import interrupts
 from ..analysis.metrics import METRICS, UNITS
 from ..control import check_controller
 from ..scenario import FilterConfig, Scenario, apply_overrides, load_scenario, read_document, shipped_names
@@ -278,12 +278,12 @@ def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None
 
     if jobs <= 1:
         for task in tasks:
+            interrupts.check()
             collect(task, _run_cell(docs[task[0]], task[1], seed, suite.metrics, cells[task[0]].component))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_cell, docs[i], ids, seed, suite.metrics, cells[i].component): (i, ids) for i, ids in tasks}
-            for future in as_completed(futures):
-                collect(futures[future], future.result())
+        argsets = [(docs[i], ids, seed, suite.metrics, cells[i].component) for i, ids in tasks]
+        interrupts.run_in_processes(_run_cell, argsets, jobs, lambda index, future: collect(tasks[index], future.result()),
+                                    context=None)
     per_run, first = [], []
     for chunks in parts:
         ordered = [chunks[k] for k in sorted(chunks)]
@@ -408,17 +408,24 @@ class Comparison:
                 lines.append(_md_row([str(row["rank"]), row.controller, row["filter"], *values]))
         return "\n".join(lines) + "\n"
 
-    def save(self, out, figures=True):
-        """Write summary.csv, runs.csv, table.md and (optionally) the figures into ``out``; returns the paths."""
+    def save(self, out, figures=True, force=False):
+        """Write summary.csv, runs.csv, table.md and (optionally) the figures into folder ``out``; returns
+        the paths. The files are made in a folder beside ``out`` that takes its place when complete
+        (``biotrack.outputs.staged_folder``): ``out`` holds the previous comparison or this one, never a
+        mix. A folder that is not a previous comparison is written into only with ``force``."""
+        from ..outputs import check_folder, staged_folder
+
         out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        paths = [out / "summary.csv", out / "runs.csv", out / "table.md"]
-        self.summary().to_csv(paths[0], index=False, float_format="%.6g")
-        self.runs_table().to_csv(paths[1], index=False, float_format="%.6g")
-        paths[2].write_text(self.to_markdown())
-        if figures:
-            paths += draw_figures(self, out)
-        return paths
+        out.resolve().parent.mkdir(parents=True, exist_ok=True)
+        check_folder(out, "out", "comparison", force)
+        with staged_folder(out, "comparison", force) as stage:
+            names = ["summary.csv", "runs.csv", "table.md"]
+            self.summary().to_csv(stage / names[0], index=False, float_format="%.6g")
+            self.runs_table().to_csv(stage / names[1], index=False, float_format="%.6g")
+            (stage / names[2]).write_text(self.to_markdown(), encoding="utf-8")
+            if figures:
+                names += [p.name for p in draw_figures(self, stage)]
+        return [out / name for name in names]
 
 
 def _md_row(cells):

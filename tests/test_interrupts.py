@@ -1,0 +1,97 @@
+"""Ctrl-C stops the long commands promptly with exit code 130, is never recorded as a failure nor
+swallowed, and leaves the output folder as it was (the previous complete report, or nothing)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from biotrack import interrupts
+from biotrack.cli import main
+from biotrack.outputs import staged_folder
+from biotrack.report import experiments
+
+
+def _swallowing_simulate(*args, **kwargs):
+    """A library that turns Ctrl-C into an ordinary error (the interrupt lands inside it)."""
+    try:
+        signal.raise_signal(signal.SIGINT)
+        time.sleep(0.1)
+    except KeyboardInterrupt:
+        raise RuntimeError("something inside failed") from None
+
+
+def test_an_interrupt_turned_into_an_error_is_not_recorded_as_a_failed_simulation(monkeypatch):
+    monkeypatch.setattr(experiments, "simulate", _swallowing_simulate)
+    sims = [experiments.Simulation(key=f"s{i}", scenario="line-4") for i in range(3)]
+    done = []
+    with pytest.raises(KeyboardInterrupt), interrupts.watch():
+        experiments.run_simulations(sims, 2, 0, on_done=done.append)
+    assert done == []  # the first one stopped everything; nothing was recorded as failed
+
+
+def test_an_interrupt_swallowed_whole_still_stops_the_command(monkeypatch):
+    def swallowed(*args, **kwargs):
+        try:
+            signal.raise_signal(signal.SIGINT)
+            time.sleep(0.1)
+        except KeyboardInterrupt:
+            pass  # and the work "finishes"
+
+    monkeypatch.setattr(experiments, "simulate", swallowed)
+    with pytest.raises(KeyboardInterrupt), interrupts.watch():
+        experiments.run_simulations([experiments.Simulation(key="s", scenario="line-4")] * 2, 2, 0)
+
+
+def test_the_cli_exits_130_on_ctrl_c(monkeypatch):
+    import biotrack.sim
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(biotrack.sim, "simulate", interrupted)
+    out = CliRunner().invoke(main, ["run", "line-4"])
+    assert out.exit_code == 130 and "interrupted" in out.output and "Traceback" not in out.output
+
+
+def _old_report(folder):
+    with staged_folder(folder, "report") as stage:
+        (stage / "report.md").write_text("the old complete report")
+        (stage / "figures").mkdir()
+        (stage / "figures" / "fig-4.1.png").write_text("old figure")
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def _contents(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize(("delay", "jobs", "group"), [(2.0, 1, False), (6.0, 1, False), (10.0, 1, True), (8.0, 2, True)])
+def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp_path, delay, jobs, group):
+    out = tmp_path / "report"
+    old = _old_report(out)
+    proc = subprocess.Popen([sys.executable, "-m", "biotrack", "reproduce", "--runs", "3", "--jobs", str(jobs), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, cwd=tmp_path)
+    time.sleep(delay)
+    if proc.poll() is not None:
+        pytest.skip("reproduce finished before the interrupt")
+    sent = time.monotonic()
+    if group:  # as a terminal does: the whole process group, workers included
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    took = time.monotonic() - sent
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert b"Traceback" not in err
+    assert took < 3.0, took  # within a second on an idle machine; slack for a loaded one
+    assert _contents(out) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing staged left behind

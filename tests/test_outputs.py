@@ -1,0 +1,185 @@
+"""Output paths are checked before the work starts, a user's files are not replaced without --force, and
+every output is written whole or not at all (a file under a temporary name, a folder staged beside its
+target)."""
+
+import json
+import os
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+import biotrack.compare
+import biotrack.future_work
+import biotrack.report
+import biotrack.sim
+from biotrack import outputs
+from biotrack.cli import main
+from biotrack.outputs import MARKER, OutputError, check_file, check_folder, staged_folder, write_text
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if a simulation starts: the path must be refused before any work."""
+
+    def work(*args, **kwargs):
+        raise AssertionError("the work started before the output path was checked")
+
+    monkeypatch.setattr(biotrack.sim, "simulate", work)
+    monkeypatch.setattr(biotrack.sim, "simulate_metrics", work)
+    monkeypatch.setattr(biotrack.compare, "run_suite", work)
+    monkeypatch.setattr(biotrack.future_work, "future_work", work)
+    monkeypatch.setattr(biotrack.report, "reproduce", work)
+
+
+def _refused(args, option):
+    out = CliRunner().invoke(main, args)
+    assert out.exit_code == 2, out.output
+    assert out.output.startswith(f"error: {option}: ") and "Traceback" not in out.output, out.output
+    assert len(out.output.strip().splitlines()) == 1
+    return out.output
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["run", "line-4", "--save", "{tmp}/missing/r.npz"], "--save"),
+        (["future-work", "--runs", "2", "--out", "{tmp}/missing/f.md"], "--out"),
+        (["compare", "--runs", "2", "--out", "{tmp}/missing/deeper/cmp"], "--out"),
+        (["reproduce", "--runs", "2", "--out", "{tmp}/missing/deeper/report"], "--out"),
+    ],
+)
+def test_a_missing_folder_is_refused_before_the_work(tmp_path, no_work, args, option):
+    _refused([a.format(tmp=tmp_path) for a in args], option)
+
+
+@pytest.mark.skipif(sys.platform == "win32" or os.geteuid() == 0, reason="root writes anywhere")
+def test_an_unwritable_folder_is_refused_before_the_work(tmp_path, no_work):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        assert "not writable" in _refused(["run", "line-4", "--save", str(locked / "r.npz")], "--save")
+        assert "not writable" in _refused(["reproduce", "--out", str(locked / "report")], "--out")
+    finally:
+        locked.chmod(0o700)
+
+
+def test_an_existing_file_is_not_replaced_without_force(tmp_path, no_work):
+    mine = tmp_path / "mine.npz"
+    mine.write_text("my own data")
+    assert "pass --force" in _refused(["run", "line-4", "--save", str(mine)], "--save")
+    notes = tmp_path / "notes.md"
+    notes.write_text("my notes")
+    _refused(["future-work", "--out", str(notes)], "--out")
+    assert mine.read_text() == "my own data" and notes.read_text() == "my notes"
+
+
+def test_save_with_force_replaces_the_file_whole(tmp_path):
+    path = tmp_path / "r.npz"
+    path.write_text("old")
+    out = CliRunner().invoke(main, ["run", "line-4", "--set", "T=0.5", "--save", str(path), "--force"])
+    assert out.exit_code == 0, out.output
+    assert biotrack.SimResult.load(path).steps == 50
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]  # no temporary left
+
+
+def test_a_folder_of_the_users_files_is_not_written_into_without_force(tmp_path, no_work):
+    folder = tmp_path / "results"
+    folder.mkdir()
+    (folder / "report.md").write_text("my report")
+    assert "--force" in _refused(["reproduce", "--out", str(folder)], "--out")
+    assert "--force" in _refused(["compare", "--out", str(folder)], "--out")
+    assert (folder / "report.md").read_text() == "my report"
+
+
+def test_a_file_where_a_folder_belongs_is_refused(tmp_path, no_work):
+    (tmp_path / "f").write_text("x")
+    for command in ("reproduce", "compare"):
+        out = CliRunner().invoke(main, [command, "--out", str(tmp_path / "f")])
+        assert out.exit_code == 2 and "'--out'" in out.output and "is a file" in out.output, out.output
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        check_folder(tmp_path / "f", "out", "report")
+
+
+def test_checks_name_the_rule(tmp_path):
+    with pytest.raises(OutputError, match="is a folder, not a file"):
+        check_file(tmp_path, "--save")
+    assert check_file(tmp_path / "new.npz", "--save") == tmp_path / "new.npz"
+    (tmp_path / "empty").mkdir()
+    assert check_folder(tmp_path / "empty", "--out", "report") == tmp_path / "empty"
+
+
+def test_a_write_that_fails_leaves_the_old_file_and_no_temporary(tmp_path):
+    path = tmp_path / "out.md"
+    path.write_text("old")
+    with pytest.raises(RuntimeError):
+        with outputs.atomic_file(path, "w") as fh:
+            fh.write("half")
+            raise RuntimeError("interrupted halfway")
+    assert path.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.md"]
+    write_text(path, "new")
+    assert path.read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["out.md"]
+
+
+def test_a_result_save_that_fails_leaves_the_old_file(tmp_path, monkeypatch):
+    result = biotrack.simulate("line-4")
+    path = tmp_path / "r.npz"
+    result.save(path)
+    before = path.read_bytes()
+    import numpy as np
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", broken)
+    with pytest.raises(KeyboardInterrupt):
+        result.save(path)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
+
+
+def _folder(path):
+    return {p.relative_to(path).as_posix(): p.read_text() for p in path.rglob("*") if p.is_file()}
+
+
+def test_a_staged_folder_replaces_the_previous_output_whole_or_not_at_all(tmp_path):
+    out = tmp_path / "report"
+    with staged_folder(out, "report") as stage:
+        (stage / "report.md").write_text("first")
+        (stage / "figures").mkdir()
+        (stage / "figures" / "old.png").write_text("png")
+    assert json.loads((out / MARKER).read_text())["files"] == ["figures/old.png", "report.md"]
+    first = _folder(out)
+    with pytest.raises(KeyboardInterrupt):  # interrupted while the new one is made: the old one stays whole
+        with staged_folder(out, "report") as stage:
+            (stage / "report.md").write_text("second, half")
+            raise KeyboardInterrupt
+    assert _folder(out) == first
+    with staged_folder(out, "report") as stage:  # a previous report is replaced without force, stale files gone
+        (stage / "report.md").write_text("second")
+    assert _folder(out) == {"report.md": "second", MARKER: (out / MARKER).read_text()}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing staged is left behind
+
+
+def test_a_previous_report_with_a_users_file_added_needs_force(tmp_path):
+    out = tmp_path / "report"
+    with staged_folder(out, "report") as stage:
+        (stage / "report.md").write_text("ours")
+    (out / "notes.txt").write_text("the user's")
+    with pytest.raises(OutputError):
+        check_folder(out, "--out", "report")
+    with staged_folder(out, "report", force=True) as stage:  # forced: only the report's files are replaced
+        (stage / "report.md").write_text("new")
+    assert (out / "notes.txt").read_text() == "the user's" and (out / "report.md").read_text() == "new"
+
+
+def test_a_comparison_folder_is_replaced_by_the_next_comparison(tmp_path):
+    from biotrack.compare import load_suite, run_suite
+
+    suite = load_suite("standard").subset(["line"], ["backstepping"], ["clean"], None)
+    out = tmp_path / "cmp"
+    first = run_suite(suite, runs=2, jobs=1).save(out, figures=False)
+    assert {p.name for p in first} == {"summary.csv", "runs.csv", "table.md"}
+    run_suite(suite, runs=3, jobs=1).save(out, figures=False)
+    assert "3" in (out / "table.md").read_text()
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "runs.csv", "summary.csv", "table.md"])
