@@ -28,36 +28,90 @@ from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, Robot
 EXAMPLES = int(os.environ.get("BIOTRACK_CLI_EXAMPLES", "150"))
 SECTIONS = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
             "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits}
-KEYS = ["start", "seed", "reference.type"] + [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls) if f.init]
-KEYS += sorted({f"reference.{f.name}" for cls in REFERENCE_TYPES.values() for f in dataclasses.fields(cls) if f.init})
-"""The documented keys (README's table), but T and dt, which are drawn together to keep runs short."""
-
+SHIPPED = biotrack.shipped_scenarios()
 EDGES = [0.0, -0.0, 5e-324, 1e-308, 1e-12, 1e-6, 1e-3, 0.5, 1.0, 2.0, 3.0, 1e3, 1e6, 1e12, 1e308,
          -1.0, -1e-308, -1e6, -1e308, math.nan, math.inf, -math.inf]
+INSIDE = [5e-324, 1e-308, 1e-12, 1e-6, 1e-3, 0.1, 0.5, 1.0, 2.0, 3.0, 1e3, 1e6, 1e12]
+"""Positive edges: the values that pass the type and sign checks and reach the bounds or the loop."""
 INTEGERS = [0, 1, -1, 2, 3, 50, 1000, 10**6 + 1, 2**63 - 1, -(2**63)]
 WORDS = ["line", "circle", "ellipse", "figure_eight", "none", "ekf", "ukf", "svsf", "adaptive_ukf", "particle", "srukf",
          "backstepping", "bioinspired", "sliding_mode", "feedback_linearization", "mpc", "julier", "merwe", "sign",
          "saturation", "euler", "exact_arc", "gaussian", "student_t", "fixed", "variable", "Q", "R", "QR", "raise", "", "x"]
 
-number = st.sampled_from(EDGES)
+number = st.one_of(st.sampled_from(INSIDE), st.sampled_from(INSIDE), st.sampled_from(EDGES))
 scalar = st.one_of(number, st.sampled_from(INTEGERS), st.booleans(), st.sampled_from(WORDS))
-vector = st.lists(number, min_size=2, max_size=3)
-matrix = st.lists(st.lists(number, min_size=3, max_size=3), min_size=3, max_size=3)
-nested = st.recursive(scalar, lambda inner: st.one_of(st.lists(inner, max_size=3),
-                                                       st.dictionaries(st.sampled_from(["a", "type", "x"]), inner, max_size=2)),
-                      max_leaves=6)
-value = st.one_of(scalar, scalar, vector, matrix, nested)
-contexts = st.fixed_dictionaries({}, optional={
-    "controller.type": st.sampled_from(ControllerConfig.TYPES),
-    "filter.type": st.sampled_from(FilterConfig.TYPES),
-    "reference.type": st.sampled_from(sorted(REFERENCE_TYPES)),
-})
+wild = st.recursive(scalar, lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                                     st.dictionaries(st.sampled_from(["a", "type", "x"]), inner, max_size=2)),
+                    max_leaves=6)
+
+
+def _vector(n):
+    return st.one_of(st.lists(number, min_size=n, max_size=n), st.lists(number, min_size=n, max_size=n).map(lambda v: v[:1] + v))
+
+
+covariance = st.one_of(number, _vector(3), st.lists(number, min_size=3, max_size=3).map(
+    lambda d: [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]), st.lists(_vector(3), min_size=3, max_size=3))
+
+
+def _kind(cls, f):
+    """The strategy of edge values for a field, from its annotation and default."""
+    if f.name in ("Q", "R", "P0"):
+        return covariance
+    if f.name == "dropout_windows":
+        return st.lists(_vector(2), max_size=2)
+    if f.type in (int,):
+        return st.sampled_from(INTEGERS)
+    if f.type in (str,):
+        return st.sampled_from(WORDS)
+    default = f.default if f.default is not dataclasses.MISSING else None
+    if isinstance(default, tuple) or f.type is tuple:
+        return _vector(len(default) if isinstance(default, tuple) else 3)
+    if f.name == "psi":
+        return st.one_of(number, _vector(3))
+    return number
+
+
+def _fields(prefix, cls):
+    return {f"{prefix}.{f.name}": st.one_of(_kind(cls, f), _kind(cls, f), _kind(cls, f), wild)
+            for f in dataclasses.fields(cls) if f.init}
+
+
+KEYS = {"start": st.one_of(_vector(3), wild), "seed": st.one_of(st.sampled_from(INTEGERS), wild)}
+for _section, _cls in SECTIONS.items():
+    KEYS.update(_fields(_section, _cls))
+REFERENCE_KEYS = {kind: _fields("reference", cls) for kind, cls in REFERENCE_TYPES.items()}
+"""The documented keys (README's table) and their edge values; T and dt are drawn together (short runs)."""
+
+short = st.tuples(st.sampled_from([0.05, 0.1, 0.2]), st.sampled_from([0.01, 0.02, 0.05]))  # 1 to 20 steps
 horizon = st.one_of(
-    st.tuples(st.sampled_from([0.05, 0.1, 0.2]), st.sampled_from([0.01, 0.02, 0.05])),  # 1 to 20 steps
+    short, short, short,
     st.sampled_from([(1e-5, 1e-6), (2e-6, 1e-6), (0.01, 0.01)]),  # the step's edges
     st.tuples(st.sampled_from(EDGES), st.just(0.01)),  # an edge horizon (mostly refused)
     st.tuples(st.just(0.1), st.sampled_from(EDGES)),  # an edge step (mostly refused)
 )
+
+
+@st.composite
+def scenarios(draw):
+    """(base scenario, {dotted key: value}): a shipped scenario, perhaps another reference, controller,
+    filter and noise, then one or two keys set to edge values."""
+    base = draw(st.sampled_from(SHIPPED))
+    sets = {}
+    kind = draw(st.sampled_from([None, *sorted(REFERENCE_TYPES)]))
+    if kind is None:
+        kind = biotrack.load_scenario(base).reference.type
+    else:
+        sets["reference"] = {"type": kind}
+    if draw(st.booleans()):
+        sets["controller.type"] = draw(st.sampled_from(ControllerConfig.TYPES))
+    if draw(st.booleans()):
+        sets["filter.type"] = draw(st.sampled_from(FilterConfig.TYPES))
+        sets["noise.Q"], sets["noise.R"] = draw(st.sampled_from([(1e-6, 1e-4), (1e-4, 1e-4), (0.0, 1e-2)]))
+    keys = {**KEYS, **REFERENCE_KEYS[kind]}
+    names = draw(st.lists(st.sampled_from(sorted(keys)), min_size=1, max_size=2, unique=True))
+    sets.update({name: draw(keys[name]) for name in names})
+    sets["T"], sets["dt"] = draw(horizon)
+    return base, sets
 
 
 def toml(v):
@@ -94,12 +148,10 @@ ran = {"examples": 0, "exit 0": 0, "exit 2": 0}
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(base=st.sampled_from(biotrack.shipped_scenarios()), context=contexts,
-       edits=st.lists(st.tuples(st.sampled_from(KEYS), value), min_size=1, max_size=3),
-       T_dt=horizon, runs=st.sampled_from([1, 2, 3]), seed=st.sampled_from([0, 1, 2**64 + 1]))
-def test_every_cli_outcome_is_a_finite_result_or_one_line_naming_a_key(base, context, edits, T_dt, runs, seed):
-    settings_ = {**{k: toml(v) for k, v in context.items()}, **{k: toml(v) for k, v in edits}}
-    settings_["T"], settings_["dt"] = toml(T_dt[0]), toml(T_dt[1])
+@given(case=scenarios(), runs=st.sampled_from([1, 2, 3]), seed=st.sampled_from([0, 1, 2**64 + 1]))
+def test_every_cli_outcome_is_a_finite_result_or_one_line_naming_a_key(case, runs, seed):
+    base, sets = case
+    settings_ = {k: toml(v) for k, v in sets.items()}
     args = ["run", base, "--json", "--runs", str(runs), "--seed", str(seed)]
     for key, text in settings_.items():
         args += ["--set", f"{key}={text}"]

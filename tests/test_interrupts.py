@@ -70,7 +70,7 @@ def _contents(folder):
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
-@pytest.mark.parametrize(("delay", "jobs", "group"), [(2.0, 1, False), (6.0, 1, False), (10.0, 1, True), (8.0, 2, True)])
+@pytest.mark.parametrize(("delay", "jobs", "group"), [(3.0, 1, False), (6.0, 1, False), (10.0, 1, True), (8.0, 2, True)])
 def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp_path, delay, jobs, group):
     out = tmp_path / "report"
     old = _old_report(out)
@@ -95,3 +95,16 @@ def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp
     assert took < 3.0, took  # within a second on an idle machine; slack for a loaded one
     assert _contents(out) == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing staged left behind
+
+
+def test_an_interrupt_ends_the_worker_processes_at_once():
+    import multiprocessing
+
+    def stop(index, future):
+        raise KeyboardInterrupt
+
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):  # the first call returns at once; the others would sleep 60 s
+        interrupts.run_in_processes(time.sleep, [(0,), (60,), (60,)], 2, stop)
+    assert time.monotonic() - start < 30
+    assert multiprocessing.active_children() == []

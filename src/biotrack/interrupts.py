@@ -59,13 +59,13 @@ def _ignore_sigint():
 
 def _stop(pool):
     """Cancel the queued work and end the workers now (they ignore SIGINT and would finish their task)."""
-    pool.shutdown(wait=False, cancel_futures=True)
     if hasattr(pool, "terminate_workers"):  # Python 3.14
         pool.terminate_workers()
         return
-    processes = list((getattr(pool, "_processes", None) or {}).values())
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown() forgets them
     for process in processes:
         process.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.join(timeout=1.0)
 
