@@ -114,3 +114,17 @@ def test_just_beyond_each_bound_is_refused_by_that_bound():
             assert key in str(exc), (key, exc)
         else:
             raise AssertionError(f"{key} = {beyond} was accepted")
+
+
+def test_the_readme_table_names_every_bound():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table = text[text.index("| keys | bound | quantity |"):]
+    table = table[: table.index("\n\n")]
+    rows = {line.split("|")[1]: line for line in table.splitlines()[2:]}
+    for key, bound in BOUNDS.items():
+        row = next((r for cell, r in rows.items() if f"`{key}`" in cell or f"`{key.rpartition('.')[2]}`" in cell), None)
+        assert row is not None, key
+        forms = {f"{bound.high:g}", f"{bound.high:.0e}".replace("e+0", "e").replace("e+", "e")}
+        assert any(f in row for f in forms), (key, forms, row)

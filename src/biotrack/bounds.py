@@ -42,7 +42,8 @@ class Bound:
 
 
 def _g(x):
-    return f"{x:.0e}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+    """1e6, 1e-6, 1000, 10: as the README's table writes the bounds."""
+    return f"{x:g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
 
 
 LENGTH = Bound(1e6, "a position or length in m: 1000 km, the laws hold position errors to that")
