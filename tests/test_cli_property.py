@@ -53,8 +53,16 @@ covariance = st.one_of(number, _vector(3), st.lists(number, min_size=3, max_size
     lambda d: [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]), st.lists(_vector(3), min_size=3, max_size=3))
 
 
+def _positive_diagonal(v):
+    """No zero variance in P0: a singular P0 is pinned in test_closed_loop_edges until the loop handles it."""
+    diagonal = [v] if not isinstance(v, list) else [row[i] if isinstance(row, list) else row for i, row in enumerate(v)]
+    return all(not isinstance(x, float) or x != 0 for x in diagonal)
+
+
 def _kind(cls, f):
     """The strategy of edge values for a field, from its annotation and default."""
+    if cls is FilterConfig and f.name == "P0":
+        return covariance.filter(_positive_diagonal)
     if f.name in ("Q", "R", "P0"):
         return covariance
     if f.name == "dropout_windows":

@@ -90,6 +90,8 @@ def list_scenarios():
 @_clean_errors
 def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
+    import numpy as np
+
     from . import resources, strict_json
     from .analysis.metrics import MAY_BE_UNDEFINED
     from .outputs import check_file
@@ -109,7 +111,10 @@ def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
                 raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite ({name} has no value); "
                                 "run it without --metrics-only to see where")
     else:
-        result = simulate(sc, runs=runs, seed=seed)
+        try:
+            result = simulate(sc, runs=runs, seed=seed)
+        except np.linalg.LinAlgError as exc:  # a filter's matrix gone singular: the run failed, not the input
+            raise RunFailed(f"scenario {sc.name!r}: the simulation failed: {exc}") from None
         where = result.non_finite()
         if where:
             raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite: {where}" + ("; nothing saved" if save else ""))
