@@ -109,3 +109,13 @@ def test_a_memory_error_is_never_raw(monkeypatch):
 def test_available_memory_is_a_positive_number_on_linux():
     value = resources.available_memory()
     assert value is None or value > 0
+
+
+def test_largest_runs_is_the_edge_of_what_the_check_allows():
+    sc = biotrack.load_scenario("line-noise")
+    for consistency in (True, False):
+        n = resources.largest_runs(sc, consistency=consistency, available=8e9)
+        check_memory(sc, n, consistency=consistency, available=8e9)
+        with pytest.raises(ResourceError):
+            check_memory(sc, n + 1, consistency=consistency, available=8e9)
+    assert resources.largest_runs(sc, histories=False, available=8e9) == int(0.9 * 8e9 // resources.STREAMING_PER_RUN)

@@ -141,5 +141,11 @@ def largest_runs(scenario, *, histories=True, consistency=False, available=None)
     have = available_memory() if available is None else available
     if have is None:
         return MAX_RUNS
-    per_run = estimate(scenario, 1, histories=histories, consistency=consistency)
-    return min(MAX_RUNS, math.floor(USABLE * have / per_run))
+    low, high = 0, MAX_RUNS  # the estimate grows with the runs: bisect for the last that fits
+    while low < high:
+        mid = (low + high + 1) // 2
+        if estimate(scenario, mid, histories=histories, consistency=consistency) <= USABLE * have:
+            low = mid
+        else:
+            high = mid - 1
+    return low
