@@ -17,11 +17,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import biotrack
+from biotrack.analysis.metrics import MAY_BE_UNDEFINED
 from biotrack.cli import main
 from biotrack.control import CommandLimits
-from biotrack.faults import FaultsConfig
-from biotrack.metrics import MAY_BE_UNDEFINED
 from biotrack.plants import Disturbance
+from biotrack.plants.faults import FaultsConfig
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig
 

@@ -48,12 +48,12 @@ def test_an_interrupt_swallowed_whole_still_stops_the_command(monkeypatch):
 
 
 def test_the_cli_exits_130_on_ctrl_c(monkeypatch):
-    import biotrack.sim
+    import biotrack.sim.simulation
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(biotrack.sim, "simulate", interrupted)
+    monkeypatch.setattr(biotrack.sim.simulation, "simulate", interrupted)
     out = CliRunner().invoke(main, ["run", "line-4"])
     assert out.exit_code == 130 and "interrupted" in out.output and "Traceback" not in out.output
 

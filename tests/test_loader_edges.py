@@ -6,7 +6,7 @@ from click.testing import CliRunner
 
 import biotrack
 from biotrack.cli import main
-from biotrack.compare import load_suite
+from biotrack.studies.compare import load_suite
 
 
 @pytest.mark.parametrize("depth", [9, 50, 5000, 100_000])

@@ -9,10 +9,10 @@ import sys
 import pytest
 from click.testing import CliRunner
 
-import biotrack.compare
-import biotrack.future_work
 import biotrack.report
-import biotrack.sim
+import biotrack.sim.simulation
+import biotrack.studies.compare
+import biotrack.studies.future_work
 from biotrack import outputs
 from biotrack.cli import main
 from biotrack.outputs import MARKER, OutputError, check_file, check_folder, staged_folder, write_text
@@ -25,10 +25,10 @@ def no_work(monkeypatch):
     def work(*args, **kwargs):
         raise AssertionError("the work started before the output path was checked")
 
-    monkeypatch.setattr(biotrack.sim, "simulate", work)
-    monkeypatch.setattr(biotrack.sim, "simulate_metrics", work)
-    monkeypatch.setattr(biotrack.compare, "run_suite", work)
-    monkeypatch.setattr(biotrack.future_work, "future_work", work)
+    monkeypatch.setattr(biotrack.sim.simulation, "simulate", work)
+    monkeypatch.setattr(biotrack.sim.simulation, "simulate_metrics", work)
+    monkeypatch.setattr(biotrack.studies.compare, "run_suite", work)
+    monkeypatch.setattr(biotrack.studies.future_work, "future_work", work)
     monkeypatch.setattr(biotrack.report, "reproduce", work)
 
 
@@ -174,7 +174,7 @@ def test_a_previous_report_with_a_users_file_added_needs_force(tmp_path):
 
 
 def test_a_comparison_folder_is_replaced_by_the_next_comparison(tmp_path):
-    from biotrack.compare import load_suite, run_suite
+    from biotrack.studies.compare import load_suite, run_suite
 
     suite = load_suite("standard").subset(["line"], ["backstepping"], ["clean"], None)
     out = tmp_path / "cmp"

@@ -96,12 +96,12 @@ def test_the_streaming_mode_of_the_cli_runs_what_histories_cannot():
 
 
 def test_a_memory_error_is_never_raw(monkeypatch):
-    import biotrack.sim
+    import biotrack.sim.simulation
 
     def out_of_memory(*args, **kwargs):
         raise MemoryError
 
-    monkeypatch.setattr(biotrack.sim, "simulate", out_of_memory)
+    monkeypatch.setattr(biotrack.sim.simulation, "simulate", out_of_memory)
     out = CliRunner().invoke(main, ["run", "line-4"])
     assert out.exit_code == 1 and out.output.startswith("error: out of memory") and "Traceback" not in out.output
 

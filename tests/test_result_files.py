@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import biotrack
-from biotrack.results import ResultFileError
+from biotrack.analysis.results import ResultFileError
 
 
 @pytest.fixture(scope="module")

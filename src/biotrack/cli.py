@@ -170,8 +170,8 @@ def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, condition
     from rich.console import Console
     from rich.progress import Progress
 
-    from .studies.compare import load_suite, run_suite
     from .outputs import check_folder
+    from .studies.compare import load_suite, run_suite
 
     check_folder(out, "--out", "comparison", force)
     s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
@@ -228,9 +228,9 @@ def reproduce(out, runs, seed, jobs, force):
 def future_work(runs, seed, settings, out, force):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
     the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
+    from .outputs import check_file, write_text
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
-    from .outputs import check_file, write_text
 
     if out:
         check_file(out, "--out", force)

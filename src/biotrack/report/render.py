@@ -10,7 +10,6 @@ import io
 import json
 import re
 
-
 from .. import strict_json
 from .document import Figure, Table, Text
 
