@@ -36,9 +36,12 @@ def test_a_result_is_as_large_as_the_estimate_says():
 def test_the_estimate_covers_the_measured_peak_and_is_not_far_above_it(name, overrides, consistency):
     sc = biotrack.load_scenario(name, {**overrides, "T": 2.0})
     runs = 100
-    simulate(sc, runs=2)  # compile first: the kernels' memory is not the run's
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        warm = simulate(sc, runs=2)  # compile first: the kernels' memory is not the run's
+        warm.metrics()
+        if consistency:
+            warm.consistency()
         tracemalloc.start()
         result = simulate(sc, runs=runs, seed=1)
         result.metrics()

@@ -21,8 +21,8 @@ MAX_RUNS = 10**8
 
 WORK_COMPILED = 24
 """Working bytes per robot-step of the compiled loop beyond the result (the wheel speeds' stack)."""
-WORK_PYTHON_LOOP = 232
-"""... of the loop over steps (each step's noise drawn up front, fault offsets, filter temporaries)."""
+WORK_PYTHON_LOOP = 48
+"""... of the object path, the loop over steps (a step's arrays at a time, the filter's temporaries)."""
 WORK_METRICS = 40
 """... of ``SimResult.metrics()`` afterwards (the per-step errors of one metric at a time)."""
 WORK_CONSISTENCY = 144
