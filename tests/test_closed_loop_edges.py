@@ -22,13 +22,12 @@ def test_a_singular_starting_covariance_keeps_the_run_finite(P0):
     assert out.exit_code == 0 or "filter.P0" in out.output
 
 
-def test_the_cli_names_where_a_singular_p0_run_went_non_finite():
-    out = CliRunner().invoke(main, ["run", "line-noise", "--set", "T=0.2", "--set", "filter.P0=0.0", "--save", "never.npz"])
-    if out.exit_code == 1:  # until the loop repairs P0: exit 1, where it went wrong, nothing saved
-        assert "went non-finite at step" in out.output and "nothing saved" in out.output
-        import os
-
-        assert not os.path.exists("never.npz")
+def test_a_singular_p0_run_is_reported_as_failed_and_saves_nothing(tmp_path):
+    path = tmp_path / "never.npz"
+    out = CliRunner().invoke(main, ["run", "line-noise", "--set", "T=0.2", "--set", "filter.P0=0.0", "--save", str(path)])
+    if out.exit_code == 1:  # until the loop repairs P0: exit 1, what went wrong, nothing saved
+        assert ("went non-finite at step" in out.output or "NEES/NIS could not be computed" in out.output), out.output
+        assert "nothing saved" in out.output and not path.exists()
 
 
 @pytest.mark.xfail(strict=True, reason="the SVSF update inverts a singular matrix under absurd commands (issue 16 item 2)",

@@ -119,9 +119,13 @@ def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
         if where:
             raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite: {where}" + ("; nothing saved" if save else ""))
         metrics = result.metrics()
-        if save:
-            result.save(save)
-    consistency = result.consistency() if replayable else None  # NEES / NIS against chi-square
+    try:
+        consistency = result.consistency() if replayable else None  # NEES / NIS against chi-square
+    except np.linalg.LinAlgError as exc:  # a stored covariance that is singular: NEES has no value
+        raise RunFailed(f"scenario {sc.name!r}: NEES/NIS could not be computed: {exc} (a singular covariance)"
+                        + ("; nothing saved" if save else "")) from None
+    if save:  # last: a file is written only for a run that went through whole
+        result.save(save)
     used_seed = sc.seed if seed is None else seed
     if as_json:
         click.echo(strict_json.dumps({"scenario": sc.name, "runs": runs, "seed": used_seed, "metrics": metrics.to_dict(),
