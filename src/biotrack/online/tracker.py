@@ -83,7 +83,8 @@ class Tracker:
     with the process noise of that time (the filter's Q is per nominal step: over 1.5 dt it is 1.5 Q).
     A filter without a gate of its own gets the loose ``gate_probability`` one (``PLAUSIBLE``; None: no
     gate; ``filter`` is the filter so gated).
-    A tracker steps one measurement at a time: threads sharing it take turns (a lock).
+    A tracker steps one measurement at a time, so threads sharing it take turns: the compiled step is
+    one kernel call that holds the GIL, the object path takes a lock.
     ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
     ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
     covariance of that estimate. The components are fixed at construction (``compiled`` says
@@ -181,13 +182,10 @@ class Tracker:
         command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from the next
         whole measurement. t must increase from one step to the next.
         """
-        with self._lock:  # one step at a time: a tracker shared by threads steps them in turn
-            return self._step(t, z)
-
-    def _step(self, t, z):
         if not self._compiled:
-            return self._step_objects(t, z)
-        kind = type(z)
+            with self._lock:  # one step at a time: threads sharing the tracker take turns
+                return self._step_objects(t, z)
+        kind = type(z)  # the compiled step is one kernel call holding the GIL: atomic among threads
         try:  # the two entry points take t and the pose as floats, converted by numba: no Python copies
             if kind is np.ndarray:
                 if z.dtype is not _FLOAT64:  # float32, integers, ...: the kernel takes float64
