@@ -354,8 +354,8 @@ class Scenario:
             raise ValueError(f"T must be a whole number of steps dt, got T = {self.T!r} and dt = {self.dt!r} (T / dt = {steps:.6g})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        self.filter.build(self.noise)  # each component's own rules first, then the physical bounds
         bounds.check_scenario(self)
-        self.filter.build(self.noise)
         if any(self.disturbance.kick) and self.disturbance.kick_time > self.T:
             raise ValueError(f"disturbance.kick_time must not exceed T, got {self.disturbance.kick_time!r} and T = {self.T!r}")
         if any(self.disturbance.estimate_offset) and self.filter.type == "none":
