@@ -314,6 +314,10 @@ class RobotConfig:
         return DifferentialDrive(self.wheel_radius, self.track_width)
 
 
+DEFAULT_SEED = 0
+"""The seed every command and function uses when none is given (a scenario's, a suite's, the report's)."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One experiment: reference, start pose [x, y, theta], horizon T and step dt (s), components, seed."""
@@ -323,7 +327,7 @@ class Scenario:
     start: Vector3
     T: float = 10.0
     dt: float = 0.01
-    seed: int = 0
+    seed: int = DEFAULT_SEED
     description: str = ""
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)

@@ -58,7 +58,7 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def comparison(tiny):
-    return run_suite(load_suite(tiny))
+    return run_suite(load_suite(tiny), jobs=1)
 
 
 def test_the_cells_are_paths_by_conditions_by_controllers_by_their_filters(comparison):
@@ -125,7 +125,7 @@ def test_the_standard_suite_takes_every_filter_type():
     [
         (('rank_by = "tracking_rmse"', 'rank_by = "speed"'), r"rank_by must be one of the suite's metrics"),
         (('filters = ["none", "ukf"]', 'filters = ["none", "kalman"]'), r"filters: 'kalman' is not a filter type"),
-        (('runs = 3', 'runs = 1'), r"runs must be an integer >= 2"),
+        (('runs = 3', 'runs = 0'), r"runs must be an integer >= 1"),
         (('name = "tiny"', 'name = "tiny"\ncolour = "red"'), r"colour is not a known key"),
         (('scenario = "line-4"', 'scenario = "line-4"\nspeed = 2'), r"path\[0\]\.speed is not a known key"),
         (('"disturbance.kick_time" = 0.3', '"disturbance.kick_time" = 5.0'), r"scenario 'line-kicked, bs, filter none': disturbance\.kick_time must not exceed T"),
@@ -165,3 +165,33 @@ def test_controllers_of_your_own_are_checked_and_named(tiny):
         suite.with_controllers({"bs": SlidingMode()})
     with pytest.raises(ValueError, match="controller object: has no initial_state"):
         suite.with_controllers({"broken": object()})
+
+
+def test_run_suite_narrows_reports_progress_and_spreads_over_processes_as_the_cli_does(tiny, comparison):
+    seen = []
+    narrowed = run_suite(tiny, paths=["eight"], conditions=["kicked"], filters=["ukf"], only_controllers=["bs"],
+                         progress=seen.append)  # jobs=None: one process per core, spawned
+    assert [(c.scenario_name, c.controller, c.filter) for c in narrowed.cells] == [("eight-kicked", "bs", "ukf")]
+    assert seen == list(narrowed.cells)
+    whole = {(c.scenario_name, c.controller, c.filter): m for c, m in zip(comparison.cells, comparison.per_run)}
+    for name, values in narrowed.per_run[0].items():
+        assert np.array_equal(values, whole["eight-kicked", "bs", "ukf"][name])
+    with pytest.raises(ValueError, match=r"no condition named 'windy'"):
+        run_suite(tiny, conditions=["windy"])
+    with pytest.raises(ValueError, match=r"jobs must be an integer >= 1"):
+        run_suite(tiny, jobs=0)
+
+
+def test_one_run_gives_means_without_intervals_and_intervals_never_go_below_zero(tiny, tmp_path):
+    one = run_suite(tiny, runs=1, jobs=1, paths=["line"])
+    df = one.summary()
+    assert df["tracking_rmse_ci_low"].isna().all() and df["tracking_rmse"].notna().all()
+    one.save(tmp_path / "one")  # the figures draw without intervals
+    values = np.array([0.0, 0.0, 0.0, 1.0])  # a mean of 0.25 whose t interval reaches below 0
+    assert interval95(values)[1] < 0
+    assert interval95(values, 0.0)[1] == 0.0
+    from biotrack.metrics import Metrics, floor
+
+    assert floor("tracking_rmse") == 0.0 and floor("peak_speed") is None
+    summary = Metrics({"tracking_rmse": values, "peak_speed": values - 0.5}).summary()
+    assert summary["tracking_rmse"]["ci95"][0] == 0.0 and summary["peak_speed"]["ci95"][0] < -0.5

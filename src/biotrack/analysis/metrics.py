@@ -80,13 +80,35 @@ UNITS = {
 }
 
 
-def mean_interval(values):
-    """Mean of per-run values and the 95% interval of the mean (normal approximation): (mean, lo, hi)."""
+SIGNED = frozenset({"peak_speed", "initial_speed_jump"})
+"""The metrics that can be negative (a robot that only backs up); every other one is >= 0 by its
+definition, so its interval of the mean is clipped at 0 (``floor``)."""
+
+
+def floor(name):
+    """The smallest value metric ``name`` can take (0, or None for a signed metric or an unknown name)."""
+    return None if name in SIGNED or name not in UNITS else 0.0
+
+
+def mean_interval(values, lower=None):
+    """Mean of per-run values and the 95% interval of the mean (normal approximation): (mean, lo, hi).
+
+    ``lower`` clips the interval from below (0 for a metric that cannot be negative). One value has no
+    interval: lo and hi are NaN.
+    """
     values = np.asarray(values, dtype=float)
-    std = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
-    half = 1.96 * std / np.sqrt(values.size)
     mean = float(np.mean(values))
-    return mean, mean - half, mean + half
+    if values.size < 2:
+        return mean, float("nan"), float("nan")
+    half = 1.96 * float(np.std(values, ddof=1)) / np.sqrt(values.size)
+    lo = mean - half if lower is None else max(mean - half, lower)
+    return mean, lo, mean + half
+
+
+def _json_number(x):
+    """A float as strict JSON allows it: NaN and infinities become None."""
+    x = float(x)
+    return x if np.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -99,17 +121,27 @@ class Metrics:
         return {k: float(np.mean(v)) for k, v in self.per_run.items()}
 
     def summary(self):
-        """Mean, standard deviation and the 95% interval of the mean (normal approximation) per metric."""
+        """Per metric: mean, standard deviation and the 95% interval of the mean (normal approximation,
+        clipped at 0 for a metric that cannot be negative). With one run std and ci95 are None."""
         out = {}
         for name, values in self.per_run.items():
-            mean, lo, hi = mean_interval(values)
-            std = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
-            out[name] = {"mean": mean, "std": std, "ci95": [lo, hi]}
+            mean, lo, hi = mean_interval(values, floor(name))
+            one = values.size < 2
+            out[name] = {"mean": mean, "std": None if one else float(np.std(values, ddof=1)),
+                         "ci95": None if one else [lo, hi]}
         return out
 
     def to_dict(self):
-        """``{name: {"mean": x, "per_run": [...]}}``, as the CLI's ``--json`` prints it."""
-        return {k: {"mean": float(np.mean(v)), "per_run": v.tolist()} for k, v in self.per_run.items()}
+        """Per metric: unit, mean, std, 95% interval and the per-run values, as strict JSON (``biotrack run
+        --json``): a value that is not finite is None and the metric's ``finite`` is False."""
+        out = {}
+        for name, s in self.summary().items():
+            values = np.asarray(self.per_run[name], dtype=float)
+            out[name] = {"unit": UNITS.get(name), "mean": _json_number(s["mean"]),
+                         "std": None if s["std"] is None else _json_number(s["std"]),
+                         "ci95": None if s["ci95"] is None else [_json_number(v) for v in s["ci95"]],
+                         "per_run": [_json_number(v) for v in values], "finite": bool(np.all(np.isfinite(values)))}
+        return out
 
     def to_dataframe(self):
         import pandas as pd

@@ -81,6 +81,25 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
 
         return compute_metrics(self)
 
+    # ---- figures ---------------------------------------------------------------------------------
+
+    def plot(self, run=0, path=None):
+        """The report's three-panel figure of run ``run`` (position, angular and linear velocity against the
+        reference; measurements and estimate where there are); written to ``path`` (.png, .svg, .pdf) when
+        given. Returns the matplotlib Figure (``biotrack.report.run_figures.plot_run``)."""
+        from ..report.run_figures import plot_run, save_figure
+
+        fig = plot_run(self, run)
+        if path is not None:
+            save_figure(fig, path)
+        return fig
+
+    def animate(self, path, run=0, fps=25):
+        """Write run ``run`` as an animation, ``.gif`` or ``.mp4`` (``biotrack.report.run_figures.animate_run``)."""
+        from ..report.run_figures import animate_run
+
+        return animate_run(self, path, run=run, fps=fps)
+
     # ---- files -----------------------------------------------------------------------------------
 
     def save(self, path):

@@ -211,9 +211,14 @@ def metrics_rows(report):
         for name, s in o.metrics.summary().items():
             rows.append({"simulation": key, "scenario": o.simulation.scenario, "overrides": overrides,
                          "runs": o.result.runs, "seed": o.result.seed, "metric": name, "unit": UNITS[name],
-                         "mean": repr(s["mean"]), "std": repr(s["std"]), "ci95_low": repr(float(s["ci95"][0])),
-                         "ci95_high": repr(float(s["ci95"][1]))})
+                         "mean": repr(s["mean"]), "std": _maybe(s["std"]),
+                         "ci95_low": _maybe(s["ci95"] and s["ci95"][0]), "ci95_high": _maybe(s["ci95"] and s["ci95"][1])})
     return rows
+
+
+def _maybe(x):
+    """A number for the CSV, empty where there is none (the std and interval of a single run)."""
+    return "" if x is None else repr(float(x))
 
 
 def _csv(rows, columns):

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scenario import DEFAULT_SEED
 from . import figures
 from .document import Figure, Section, Table, Text, Verdict
 from .experiments import (
@@ -37,7 +38,7 @@ class ReportConfig:
     """Monte Carlo runs per noise setting, the seed, the claim-1 sweep and claim 5's long horizon (s)."""
 
     runs: int = 200
-    seed: int = 0
+    seed: int = DEFAULT_SEED
     lateral_errors: tuple = tuple(0.5 + 0.25 * i for i in range(15))  # 0.5 .. 4 m in steps of 0.25
     long_horizon: float = 30.0
 
@@ -333,10 +334,10 @@ NOISE_SETTINGS = (
 )
 MUCH_BETTER = 0.5
 ZOOMS = {
-    "line-noise": figures.Zoom(t=7.0, dx=0.35, dy=0.07, rect=(0.5, 0.07, 0.47, 0.45)),
-    "circle-noise": figures.Zoom(t=7.0, dx=0.12, dy=0.12, rect=(0.64, 0.3, 0.34, 0.4), room=0.6),
-    "high-noise": figures.Zoom(t=7.0, dx=0.35, dy=0.12, rect=(0.5, 0.07, 0.47, 0.45)),
-    "ellipse": figures.Zoom(t=7.0, dx=0.12, dy=0.12, rect=(0.66, 0.3, 0.32, 0.4), room=0.55),
+    "line-noise": figures.Zoom(t=7.0, dx=0.35, dy=0.07),
+    "circle-noise": figures.Zoom(t=7.0, dx=0.12, dy=0.12),
+    "high-noise": figures.Zoom(t=7.0, dx=0.35, dy=0.12),
+    "ellipse": figures.Zoom(t=7.0, dx=0.12, dy=0.12),
 }
 
 
@@ -399,8 +400,10 @@ def _claim3(results, config):
                           _ci(n["tracking_raw"]), _ci(n["tracking_ukf"])))
         figs.append(Figure(
             f"fig-{fig}", f"Fig. {fig}: {path}, Q = 1e-6, R = {sci(R)}, bioinspired controller, run 0 of {pair['ukf'].runs}: the loop "
-            "without a filter (the controller sees raw measurements) and the loop with the UKF, overlaid; grey dots are the UKF "
-            f"loop's measurements, the dotted line its estimate. Estimate/measurement RMSE ratio {n['position_ratio']['mean']:.3f}.",
+            "without a filter (the controller sees raw measurements, the wide line) and the loop with the UKF drawn on it. The "
+            "close-up adds the UKF loop's measurements (grey dots) and its estimate (dotted); (d) shows each loop's distance to "
+            "the reference, (e) the UKF's estimate against the raw measurement, both against the true position. "
+            f"Estimate/measurement RMSE ratio {n['position_ratio']['mean']:.3f} over the runs.",
             _noise_figure(f"Fig. {fig}: {path}, Q = 1e-6, R = {sci(R)}, without filter and with UKF", pair, scenario)))
     upper = lambda s: s["ci95"][1]  # noqa: E731
     estimates_better = all(upper(s["position_ratio"]) < 1 and upper(s["heading_ratio"]) < 1 for s in settings)
@@ -522,7 +525,8 @@ def _claim4(results, config):
                f"tracking error t ≥ {STEADY_FROM:g} s, raw loop (m)", "tracking error, UKF loop (m)", "final error, UKF loop (m)"),
               tuple(rows), "Claim 4: the UKF at low and at high process noise"),
         Figure("fig-5.1", "Fig. 5.1: line y = 4 with Q = R = 1e-4, bioinspired controller, run 0: without a filter and with "
-               "the UKF overlaid; grey dots are the UKF loop's measurements, the dotted line its estimate.",
+               "the UKF drawn on it; the close-up adds the UKF loop's measurements (grey dots) and its estimate (dotted); (d) each "
+               "loop's distance to the reference, (e) the estimate's error against the measurement's.",
                _noise_figure("Fig. 5.1: straight path y = 4, Q = R = 1e-4, without filter and with UKF", pair, "high-noise")),
     )
     data = {"low_noise": low, "high_noise": high, "tracking_degradation": degradation, "filter_fails": bool(fails)}
@@ -590,7 +594,8 @@ def _claim5(results, config):
     traces = [figures.Trace(c, short[c]) for c in CONTROLLERS]
     noisy_traces = [figures.Trace("backstepping", noisy["backstepping"], estimate=True),
                     figures.Trace("bioinspired", noisy["bioinspired"], measurement=True, estimate=True)]
-    long_traces = [figures.Trace(label, r) for label, (sim, r) in long.items()]
+    styles = {"ellipse, bioinspired, dt = 0.001 s": "--", "circle x² + y² = 1, bioinspired": ":"}
+    long_traces = [figures.Trace(label, r, style=styles.get(label, "-")) for label, (sim, r) in long.items()]
     blocks = (
         Text("The ellipse x² + 1.5 y² = 2.25 (x = 1.5 cos t, y = √1.5 sin t) from (0, −0.8, 0), circle gains, with the exact "
              "feed-forward v_d (2.57) and ω_d (2.58), which vary along the ellipse. The thesis says the controller tracks it "
@@ -603,14 +608,16 @@ def _claim5(results, config):
         Figure("fig-4.12", "Fig. 4.12: ellipse x² + 1.5 y² = 2.25 from (0, −0.8, 0), no noise; both controllers overlaid.",
                lambda: figures.experiment_figure("Fig. 4.12: elliptical path x² + 1.5y² = 2.25, both controllers", traces,
                                                  equal_aspect=True)),
-        Figure("fig-4.13", "Fig. 4.13: the same ellipse with the UKF in the loop, Q = 1e-6, R = 1e-4 (one run); grey dots are "
-               "the bioinspired loop's measurements, dotted lines the estimates.",
+        Figure("fig-4.13", "Fig. 4.13: the same ellipse with the UKF in the loop, Q = 1e-6, R = 1e-4 (one run), both controllers; "
+               "the close-up adds the bioinspired loop's measurements (grey dots) and each loop's estimate (dotted, in a "
+               "darker shade of its colour); (d) each loop's distance to the reference, (e) each estimate's error.",
                lambda: figures.experiment_figure("Fig. 4.13: elliptical path with UKF, Q = 1e-6, R = 1e-4, both controllers",
                                                  noisy_traces, equal_aspect=True,
                                                  zoom=ZOOMS["ellipse"])),
-        Figure("fig-4.14", "Fig. 4.14: tracking errors on the ellipse (no noise): (a) position error on a log scale, (b) angular "
-               "and (c) linear velocity against the feed-forward ω_d, v_d on a symmetric-log scale (linear within ±0.01).",
-               lambda: figures.tracking_error_figure("Fig. 4.14: tracking errors on the elliptical path", traces, position_error)),
+        Figure("fig-4.14", "Fig. 4.14: tracking errors on the ellipse (no noise), as the thesis shows them: (a) the linear "
+               "velocity error v − v_d, (b) the angular velocity error ω − ω_d, against the feed-forward of (2.57)-(2.58). "
+               "The position error is in the next figure.",
+               lambda: figures.tracking_error_figure("Fig. 4.14: tracking errors on the elliptical path", traces)),
         Figure("fig-claim5", f"Claim 5: position error over {config.long_horizon:g} s runs: the ellipse with both controllers, with "
                "a ten times smaller step, and the unit circle for comparison.",
                lambda: figures.error_decay_figure("Claim 5: the error settles at a floor set by dt", long_traces, position_error)),

@@ -13,8 +13,10 @@ numbers), so their differences are the components', not the luck of the draw.
 ``summary.csv``, ``runs.csv``, ``table.md`` and figures.
 """
 
+import contextlib
 import dataclasses
 import math
+import multiprocessing
 import os
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -23,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.metrics import METRICS, UNITS
+from ..analysis.metrics import METRICS, UNITS, floor
 from ..control import check_controller
-from ..scenario import FilterConfig, Scenario, apply_overrides, load_scenario, read_document, shipped_names
+from ..scenario import DEFAULT_SEED, FilterConfig, Scenario, apply_overrides, load_scenario, read_document, shipped_names
 
 SUITE_KEYS = ("name", "description", "runs", "seed", "metrics", "rank_by", "headline", "filters", "common", "controller", "path", "condition")
 
@@ -115,9 +117,9 @@ class Suite:
         for key in doc:
             if key not in SUITE_KEYS:
                 _fail(source, f"{key} is not a known key (known: {', '.join(SUITE_KEYS)})")
-        runs, seed = doc.get("runs", 10), doc.get("seed", 0)
-        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 2:
-            _fail(source, f"runs must be an integer >= 2 (an interval needs two runs), got {runs!r}")
+        runs, seed = doc.get("runs", 10), doc.get("seed", DEFAULT_SEED)
+        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+            _fail(source, f"runs must be an integer >= 1, got {runs!r}")
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             _fail(source, f"seed must be an integer >= 0, got {seed!r}")
         metrics = tuple(doc.get("metrics", ("tracking_rmse", "final_error", "peak_speed", "command_roughness", "chattering", "estimation_rmse")))
@@ -243,47 +245,57 @@ def _tasks(cells, runs):
     return slow + fast
 
 
-def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None, controllers=None):
+def run_suite(suite, runs=None, seed=None, overrides=None, jobs=None, progress=None, controllers=None, *, paths=None,
+              conditions=None, filters=None, only_controllers=None):
     """Run every cell of a suite (a ``Suite`` or a name/path) for ``runs`` runs from ``seed``.
 
-    ``controllers`` adds controllers of your own, ``{name: controller object}``, next to the suite's.
-    ``jobs`` processes share the work (None: one per core); ``progress(cell)`` is called as each cell
-    finishes. The numbers do not depend on ``jobs`` or on the order the work finishes in.
+    ``paths``, ``conditions``, ``filters`` and ``only_controllers`` (names) narrow the suite as
+    ``biotrack compare --path/--condition/--filter/--controller`` do; ``controllers`` adds controllers
+    of your own, ``{name: controller object}``, next to the suite's. ``jobs`` processes share the work
+    (None, the default: one per core, as the command line does; 1: this process). ``progress`` is True
+    for a progress bar on stderr, or a function called with each cell as it finishes. The numbers do
+    not depend on ``jobs`` or on the order the work finishes in. One run gives means without intervals.
     """
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
+    suite = suite.subset(paths, only_controllers, conditions, filters)
     if controllers:
         suite = suite.with_controllers(controllers)
     runs = suite.runs if runs is None else runs
     seed = suite.seed if seed is None else seed
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 2:
-        raise ValueError(f"runs must be an integer >= 2 (an interval needs two runs), got {runs!r}")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"jobs must be an integer >= 1 or None (one per core), got {jobs!r}")
     try:
         cells = suite.cells(overrides)
     except ValueError as exc:
         raise ValueError(f"suite {suite.name!r}: {exc}") from None
-    jobs = (os.cpu_count() or 1) if jobs is None else jobs
     docs = [c.scenario.to_dict() for c in cells]
     parts = [dict() for _ in cells]  # cell -> {first run id: outcome}
 
     tasks = _tasks(cells, runs)
+    jobs = min((os.cpu_count() or 1) if jobs is None else jobs, len(tasks))
     expected = Counter(i for i, _ in tasks)
 
-    def collect(task, outcome):
-        i, ids = task
-        parts[i][ids[0]] = outcome
-        if progress and len(parts[i]) == expected[i]:
-            progress(cells[i])
+    with _progress_bar(progress, f"{suite.name}: {len(cells)} cells x {runs} runs", len(cells)) as done:
 
-    if jobs <= 1:
-        for task in tasks:
-            collect(task, _run_cell(docs[task[0]], task[1], seed, suite.metrics, cells[task[0]].component))
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_cell, docs[i], ids, seed, suite.metrics, cells[i].component): (i, ids) for i, ids in tasks}
-            for future in as_completed(futures):
-                collect(futures[future], future.result())
+        def collect(task, outcome):
+            i, ids = task
+            parts[i][ids[0]] = outcome
+            if done and len(parts[i]) == expected[i]:
+                done(cells[i])
+
+        if jobs <= 1:
+            for task in tasks:
+                collect(task, _run_cell(docs[task[0]], task[1], seed, suite.metrics, cells[task[0]].component))
+        else:  # spawned workers: the same on Linux, macOS and Windows (no state inherited by fork)
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = {pool.submit(_run_cell, docs[i], ids, seed, suite.metrics, cells[i].component): (i, ids)
+                           for i, ids in tasks}
+                for future in as_completed(futures):
+                    collect(futures[future], future.result())
     per_run, first = [], []
     for chunks in parts:
         ordered = [chunks[k] for k in sorted(chunks)]
@@ -293,8 +305,24 @@ def run_suite(suite, runs=None, seed=None, overrides=None, jobs=1, progress=None
                       tuple(f[1] for f in first), tuple(f[2] for f in first))
 
 
-def interval95(values):
-    """Mean and the 95% Student-t interval of the mean of a sample."""
+@contextlib.contextmanager
+def _progress_bar(progress, title, total):
+    """Yields the function to call as each cell finishes: ``progress`` itself, or with ``progress=True``
+    one that advances a progress bar on stderr (gone when done), or None."""
+    if progress is True:
+        from rich.console import Console
+        from rich.progress import Progress
+
+        with Progress(console=Console(stderr=True), transient=True) as bar:
+            task = bar.add_task(title, total=total)
+            yield lambda cell: bar.advance(task)
+    else:
+        yield progress
+
+
+def interval95(values, lower=None):
+    """Mean and the 95% Student-t interval of the mean of a sample, clipped from below at ``lower`` (0 for
+    a metric that cannot be negative, ``metrics.floor``); NaN bounds for a single run."""
     from scipy import stats
 
     values = np.asarray(values, dtype=float)
@@ -302,7 +330,7 @@ def interval95(values):
     if n < 2:
         return mean, math.nan, math.nan
     half = float(stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / math.sqrt(n))
-    return mean, mean - half, mean + half
+    return mean, mean - half if lower is None else max(mean - half, lower), mean + half
 
 
 # ---- results -------------------------------------------------------------------------------------
@@ -331,7 +359,7 @@ class Comparison:
             row = {"scenario": cell.scenario_name, "path": cell.path, "condition": cell.condition,
                    "controller": cell.controller, "filter": cell.filter, "runs": self.runs}
             for name in self.suite.metrics:
-                row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = interval95(metrics[name])
+                row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = interval95(metrics[name], floor(name))
             rows.append(row)
         df = pd.DataFrame(rows)
         df["rank"] = df.groupby("scenario")[self.suite.rank_by].rank(method="min").astype(int)
@@ -417,7 +445,9 @@ class Comparison:
         self.runs_table().to_csv(paths[1], index=False, float_format="%.6g")
         paths[2].write_text(self.to_markdown())
         if figures:
-            paths += draw_figures(self, out)
+            from ..report.comparison_figures import draw
+
+            paths += draw(self, out)
         return paths
 
 
@@ -427,88 +457,3 @@ def _md_row(cells):
 
 def _md_rule(n):
     return "|" + "---|" * n
-
-
-# ---- figures -------------------------------------------------------------------------------------
-
-
-def draw_figures(comparison, out):
-    """``<rank_by>.png`` (bars with intervals, a panel per scenario), ``ranks.png`` and ``paths.png``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    c = comparison
-    s = c.suite
-    df = c.summary()
-    key = s.rank_by
-    paths_, conditions = [p.name for p in s.paths], [k.name for k in s.conditions]
-    written = []
-
-    fig, axes = plt.subplots(len(paths_), len(conditions), figsize=(4.2 * len(conditions), 0.28 * len(s.controllers) * len(s.filters) * len(paths_) + 2), squeeze=False)
-    for i, path in enumerate(paths_):
-        for j, condition in enumerate(conditions):
-            ax = axes[i, j]
-            part = df[(df.path == path) & (df.condition == condition)]
-            labels = [f"{r.controller} / {r['filter']}" for _, r in part.iterrows()]
-            y = np.arange(len(part))
-            err = np.vstack([part[key] - part[f"{key}_ci_low"], part[f"{key}_ci_high"] - part[key]])
-            ax.barh(y, part[key], xerr=err, color=[f"C{s_i}" for s_i in _controller_index(s, part.controller)], capsize=2)
-            ax.set_yticks(y, labels, fontsize=7)
-            ax.invert_yaxis()
-            ax.set_title(f"{path}, {condition}", fontsize=9)
-            ax.set_xlabel(f"{key} ({UNITS[key]})", fontsize=8)
-            ax.tick_params(axis="x", labelsize=7)
-    fig.suptitle(f"{s.name}: {key}, mean and 95% interval over {c.runs} runs")
-    fig.tight_layout(rect=(0, 0, 1, 0.98))
-    written.append(out / f"{key}.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
-
-    pairs = [(k.name, f) for k in s.controllers for f in s.filters]
-    scenarios = list(dict.fromkeys(cell.scenario_name for cell in c.cells))
-    grid = np.full((len(pairs), len(scenarios)), np.nan)
-    for _, row in df.iterrows():
-        grid[pairs.index((row.controller, row["filter"])), scenarios.index(row.scenario)] = row["rank"]
-    keep = ~np.all(np.isnan(grid), axis=1)
-    grid, pairs = grid[keep], [p for p, k in zip(pairs, keep) if k]
-    fig, ax = plt.subplots(figsize=(0.55 * len(scenarios) + 3, 0.3 * len(pairs) + 1.8))
-    im = ax.imshow(grid, cmap="viridis_r", aspect="auto")
-    for (r, col), value in np.ndenumerate(grid):
-        if np.isfinite(value):
-            ax.text(col, r, f"{value:.0f}", ha="center", va="center", fontsize=7, color="w" if value > np.nanmax(grid) / 2 else "k")
-    ax.set_xticks(range(len(scenarios)), scenarios, rotation=60, ha="right", fontsize=7)
-    ax.set_yticks(range(len(pairs)), [f"{a} / {b}" for a, b in pairs], fontsize=7)
-    fig.colorbar(im, ax=ax, label=f"rank by {key} (1 = best)")
-    ax.set_title(f"{s.name}: rank per scenario")
-    fig.tight_layout()
-    written.append(out / "ranks.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
-
-    first = conditions[0]
-    fig, axes = plt.subplots(1, len(paths_), figsize=(4.2 * len(paths_), 4.2), squeeze=False)
-    for j, path in enumerate(paths_):
-        ax = axes[0, j]
-        shown = [cell for cell in zip(c.cells, c.first_pose, c.reference) if cell[0].path == path and cell[0].condition == first]
-        one_filter = shown[0][0].filter  # one filter per controller keeps the panel readable
-        ax.plot(shown[0][2][:, 0], shown[0][2][:, 1], "k--", lw=1.5, label="reference")
-        for cell, pose, _ in shown:
-            if cell.filter == one_filter:
-                ax.plot(pose[:, 0], pose[:, 1], lw=1, color=f"C{_controller_index(s, [cell.controller])[0]}", label=f"{cell.controller} / {cell.filter}")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{path}, {first} (run 0)", fontsize=9)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-    axes[0, 0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    written.append(out / "paths.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
-    return written
-
-
-def _controller_index(suite, names):
-    order = [c.name for c in suite.controllers]
-    return [order.index(n) for n in names]

@@ -9,7 +9,7 @@ of the estimate against the true pose, m) by the rule the study states.
 from dataclasses import dataclass
 
 from ..analysis.metrics import mean_interval
-from ..scenario import load_scenario
+from ..scenario import DEFAULT_SEED, load_scenario
 from ..sim.simulation import simulate
 
 METRICS = ("estimation_rmse", "estimation_heading_rmse", "tracking_rmse", "command_roughness")
@@ -121,7 +121,7 @@ class Finding:
         return f"biotrack run {self.scenario} --runs {self.runs} --seed {self.seed}" + (f" {sets}" if sets else "")
 
 
-def run_study(study, scenario, runs=200, seed=1, overrides=None):
+def run_study(study, scenario, runs=200, seed=DEFAULT_SEED, overrides=None):
     """One study on one scenario; ``overrides`` (e.g. a shorter ``T``) apply to every arm."""
     per_run = {}
     for arm in study.arms:
@@ -130,7 +130,7 @@ def run_study(study, scenario, runs=200, seed=1, overrides=None):
     return Finding(study, scenario, runs, seed, per_run, dict(overrides or {}))
 
 
-def future_work(runs=200, seed=1, overrides=None, studies=STUDIES):
+def future_work(runs=200, seed=DEFAULT_SEED, overrides=None, studies=STUDIES):
     """Every study on each of its scenarios: a list of ``Finding``."""
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 2:
         raise ValueError(f"runs must be an integer >= 2 (an interval needs two runs), got {runs!r}")

@@ -1,0 +1,260 @@
+"""One run, seen: its three-panel figure (``plot_run``) and an animation of it (``animate_run``).
+
+``SimResult.plot()`` and ``biotrack plot`` draw the report's figure of one run; ``biotrack animate``
+(or ``biotrack run --animate``) writes the run as a GIF (through Pillow, which matplotlib brings) or an
+MP4 (through ffmpeg: the one on the PATH, else the one the ``imageio-ffmpeg`` wheel carries, which the
+extra ``biotrack[anim]`` installs). Drawn with matplotlib's object API, no pyplot state.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import _darker, _figure, colour, experiment_figure, Trace
+
+CHI2_2DOF_95 = 5.991464547107979
+"""The 95% quantile of chi-square with 2 degrees of freedom: the 95% ellipse of a position estimate."""
+
+
+def _label(result):
+    return result.scenario.get("controller", {}).get("type", "robot")
+
+
+def _filter_type(result):
+    return result.scenario.get("filter", {}).get("type", "none")
+
+
+def _noisy(result):
+    noise = result.scenario.get("noise", {})
+    return any(np.any(np.asarray(noise.get(k, 0.0)) != 0) for k in ("Q", "R"))
+
+
+def _check_run(result, run):
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < result.runs:
+        raise ValueError(f"run must be an integer in [0, {result.runs - 1}] (the result has {result.runs} run(s)), got {run!r}")
+    return int(run)
+
+
+def plot_run(result, run=0, title=None):
+    """The report's three panels for run ``run`` of a ``SimResult``: (a) position, (b) angular velocity,
+    (c) linear velocity, against the reference; with noise, the measurements, and with a filter, its
+    estimate. Returns a matplotlib Figure."""
+    run = _check_run(result, run)
+    filtered = _filter_type(result) != "none"
+    trace = Trace(_label(result), result, measurement=_noisy(result), estimate=filtered, run=run)
+    what = f"filter {_filter_type(result)}" if filtered else "no filter"
+    title = title or f"{result.name}: {_label(result)} controller, {what}, run {result.run_ids[run]} (seed {result.seed})"
+    return experiment_figure(title, [trace], equal_aspect=_closed_path(result))
+
+
+def _closed_path(result):
+    """True when the reference's extent is about as tall as it is wide (a circle, an ellipse, an eight),
+    where an equal aspect shows the path as it is; a line keeps free axes."""
+    span = np.ptp(result.reference[:, :2], axis=0)
+    return bool(span.min() > 0.2 * span.max())
+
+
+def save_figure(fig, path):
+    """Write a figure to ``path`` (.png, .svg or .pdf), whole or not at all."""
+    path = Path(path)
+    if path.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ValueError(f"--out: a figure is written as .png, .svg or .pdf, got {path.name!r}")
+    part = path.with_name(path.name + ".part")
+    fig.savefig(part, format=path.suffix[1:].lower(), metadata={"Software": None} if path.suffix.lower() == ".png" else None)
+    part.replace(path)
+    return path
+
+
+# ---- the animation --------------------------------------------------------------------------------
+
+
+def _footprint(pose, wheel_radius, track_width):
+    """Outlines of the robot at ``pose``: its body (a disc of the track's width) and its two wheels
+    (2R long, R/2 wide) on the axle, at the scenario's geometry, and the heading tick."""
+    x, y, th = pose
+    c, s = np.cos(th), np.sin(th)
+    rot = np.array([[c, -s], [s, c]])
+    a = np.linspace(0, 2 * np.pi, 40)
+    body = 0.5 * track_width * np.column_stack([np.cos(a), np.sin(a)])
+    L, W = wheel_radius, 0.25 * wheel_radius
+    wheel = np.array([[-L, -W], [L, -W], [L, W], [-L, W], [-L, -W]])
+    half = 0.5 * track_width
+    left, right = wheel + [0.0, half], wheel + [0.0, -half]
+    tick = np.array([[0.0, 0.0], [0.5 * track_width, 0.0]])
+    return [p @ rot.T + [x, y] for p in (body, left, right, tick)]
+
+
+def _ellipse(mean, cov, k=CHI2_2DOF_95, n=60):
+    """The points of {p : (p − mean)ᵀ cov⁻¹ (p − mean) = k}: the 95% ellipse of a 2-D estimate."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    radii = np.sqrt(np.clip(vals, 0.0, None) * k)
+    a = np.linspace(0, 2 * np.pi, n)
+    return mean + (vecs @ (radii[:, None] * np.vstack([np.cos(a), np.sin(a)]))).T
+
+
+def _ffmpeg():
+    """The ffmpeg to encode an MP4 with: the one on the PATH, else the one of the imageio-ffmpeg wheel."""
+    import shutil
+
+    found = shutil.which("ffmpeg")
+    if found:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise ValueError("an .mp4 needs ffmpeg: install it, or pip install 'biotrack[anim]' (the imageio-ffmpeg wheel "
+                         "carries one); or write a .gif") from None
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+class _GifSink:
+    """Frames into a GIF through Pillow (each frame reduced to a palette of its own, as it comes)."""
+
+    def __init__(self, path, fps, size):
+        self.path, self.duration, self.frames = path, 1000.0 / fps, []
+
+    def add(self, rgba):
+        from PIL import Image
+
+        self.frames.append(Image.fromarray(rgba[..., :3]).quantize(colors=64, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE))
+
+    def close(self):
+        first, *rest = self.frames
+        first.save(self.path, format="GIF", save_all=True, append_images=rest, duration=self.duration, loop=0, optimize=False, disposal=1)
+
+
+class _Mp4Sink:
+    """Frames into an H.264 MP4 through an ffmpeg process fed raw RGBA on its standard input."""
+
+    def __init__(self, path, fps, size):
+        import subprocess
+
+        width, height = size
+        self.process = subprocess.Popen(
+            [_ffmpeg(), "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgba", "-s", f"{width}x{height}",
+             "-r", str(fps), "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+             "-f", "mp4", str(path)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def add(self, rgba):
+        self.process.stdin.write(rgba.tobytes())
+
+    def close(self):
+        _, err = self.process.communicate()
+        if self.process.returncode:
+            raise RuntimeError(f"ffmpeg failed: {err.decode(errors='replace').strip()}")
+
+
+_SINKS = {".gif": _GifSink, ".mp4": _Mp4Sink}
+
+
+def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
+    """Write run ``run`` of a ``SimResult`` as an animation (``.gif`` or ``.mp4``) at ``fps`` frames per
+    second of ``speed`` times real time: the robot's footprint with its wheels at the scenario's geometry,
+    the reference moving ahead, the trail, the measurements, the estimate with its 95% ellipse, and the
+    commands v and ω as they are issued. Returns the path; the file is written whole or not at all."""
+    run = _check_run(result, run)
+    path = Path(path)
+    if path.suffix.lower() not in _SINKS:
+        raise ValueError(f"--out: an animation is written as .gif or .mp4, got {path.name!r}")
+    if path.suffix.lower() == ".mp4":
+        _ffmpeg()  # a missing encoder is said before any frame is drawn
+    if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or not 1 <= fps <= 120:
+        raise ValueError(f"fps must be an integer in [1, 120], got {fps!r}")
+    if not (isinstance(speed, (int, float)) and np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be a finite number > 0, got {speed!r}")
+    robot = result.scenario.get("robot", {})
+    R, D = float(robot.get("wheel_radius", 0.05)), float(robot.get("track_width", 0.3))
+    filtered, noisy = _filter_type(result) != "none", _noisy(result)
+    c = colour(_label(result))
+    t, ref = result.time, result.reference
+    pose, z, est, P = result.true_pose[run], result.measurement[run], result.estimate[run], result.covariance[run]
+    v, w = result.v[run], result.w[run]
+    frames = np.unique(np.round(np.arange(0.0, t[-1] + 1e-9, speed / fps) / result.dt).astype(int).clip(0, t.size - 1))
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = _figure(11, 5.2)
+    fig.set_dpi(dpi)
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(2, 2, width_ratios=[1.5, 1])
+    ax = fig.add_subplot(grid[:, 0])
+    ax_v, ax_w = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
+    what = f"filter {_filter_type(result)}" if filtered else "no filter"
+    fig.suptitle(f"{result.name}: {_label(result)} controller, {what}, run {result.run_ids[run]}", fontsize=11)
+    ax.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, alpha=0.5, label="reference path")
+    lo = np.minimum(ref[:, :2].min(axis=0), pose[:, :2].min(axis=0)) - 2 * D
+    hi = np.maximum(ref[:, :2].max(axis=0), pose[:, :2].max(axis=0)) + 2 * D
+    ax.update_datalim([lo, hi])
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    trail, = ax.plot([], [], color=c, lw=1.4, label="robot's trail")
+    target, = ax.plot([], [], "o", color="k", ms=6, mfc="none", mew=1.5, label="reference P_d(t)")
+    meas, = ax.plot([], [], ".", color="0.45", ms=3, label="measurements (last 1 s)") if noisy else (None,)
+    estimate, = ax.plot([], [], "+", color=_darker(c), ms=9, mew=1.6, label="estimate") if filtered else (None,)
+    ellipse, = ax.plot([], [], color=_darker(c), lw=1.0, label="95% ellipse of the estimate") if filtered else (None,)
+    parts = [ax.plot([], [], color=c, lw=lw)[0] for lw in (1.5, 3.0, 3.0, 1.5)]
+    parts[0].set_label(f"robot (track {D:g} m, wheel radius {R:g} m)")
+    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=10)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=7, frameon=False)
+
+    strips = []
+    for axis, u, ud, name in ((ax_v, v, result.v_d, "v (m/s)"), (ax_w, w, result.w_d, "ω (rad/s)")):
+        axis.plot(t[:-1], ud[:-1], "k--", lw=0.9, label="feed-forward")
+        axis.set_xlim(0, t[-1])
+        span = np.concatenate([u, ud])
+        pad = 0.05 * (np.ptp(span) or 1.0)
+        axis.set_ylim(span.min() - pad, span.max() + pad)
+        axis.set_ylabel(name)
+        axis.grid(alpha=0.3)
+        strips.append(axis.plot([], [], color=c, lw=1.2, label="command")[0])
+    ax_w.set_xlabel("t (s)")
+    ax_v.legend(loc="upper right", fontsize=7)
+    cursor = [axis.axvline(0, color="0.4", lw=0.8) for axis in (ax_v, ax_w)]
+
+    def draw(k):
+        trail.set_data(pose[: k + 1, 0], pose[: k + 1, 1])
+        target.set_data([ref[k, 0]], [ref[k, 1]])
+        for line, outline in zip(parts, _footprint(pose[k], R, D)):
+            line.set_data(outline[:, 0], outline[:, 1])
+        if meas is not None:
+            recent = z[max(0, k - int(round(1.0 / result.dt))): k + 1]
+            meas.set_data(recent[:, 0], recent[:, 1])
+        if estimate is not None:
+            estimate.set_data([est[k, 0]], [est[k, 1]])
+            if np.all(np.isfinite(P[k, :2, :2])):
+                ring = _ellipse(est[k, :2], P[k, :2, :2])
+                ellipse.set_data(ring[:, 0], ring[:, 1])
+        n = min(k, v.size)
+        for line, u in zip(strips, (v, w)):
+            line.set_data(t[:n], u[:n])
+        for line in cursor:
+            line.set_xdata([t[k], t[k]])
+        clock.set_text(f"t = {t[k]:5.2f} s")
+
+    # Blitting: the axes, ticks and legends are drawn once; each frame redraws only what moves.
+    moving = [trail, target, *parts, *strips, *cursor, clock] + [a for a in (meas, estimate, ellipse) if a is not None]
+    for artist in moving:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    fig.set_layout_engine("none")
+    background = canvas.copy_from_bbox(fig.bbox)
+    size = canvas.get_width_height()
+    part = path.with_name(path.stem + ".part" + path.suffix)
+    try:
+        sink = _SINKS[path.suffix.lower()](part, fps, size)
+        try:
+            for k in frames:
+                draw(k)
+                canvas.restore_region(background)
+                for artist in moving:
+                    fig.draw_artist(artist)
+                sink.add(np.asarray(canvas.buffer_rgba()))
+        finally:
+            sink.close()
+        part.replace(path)
+    finally:
+        part.unlink(missing_ok=True)
+    return path
