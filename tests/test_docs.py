@@ -1,14 +1,98 @@
-"""The code blocks of docs/extending.md run, in order, as one program."""
+"""The docs run as written: every Python block of README.md and docs/*.md (each file's blocks in order,
+as one program) and every command of their shell blocks, and the API reference builds."""
 
+import os
 import re
+import shlex
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
+import pytest
+from conftest import require
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+SMALLER = {"runs=1_000_000": "runs=2_000"}
+"""Python calls run smaller than written (the same call; only its size changes)."""
+
+SHELL_SMALLER = {
+    "biotrack reproduce": ["--runs", "2"],
+    "biotrack compare": ["--runs", "1", "--path", "line", "--condition", "clean", "--set", "T=2", "--no-figures"],
+    "biotrack animate": ["--fps", "4"],
+    "biotrack future-work": ["--runs", "2", "--set", "T=1"],
+}
+"""Commands run smaller than written (options appended: the last one given wins), to keep the tests short."""
+
+NOT_RUN = {
+    "pip install": "installs: CI runs the README's install and test commands themselves (.ci/run)",
+    "python -m pytest": "the tests themselves",
+    "python benchmarks/": "benchmarks measure for minutes; benchmarks/ is run by hand",
+    "BIOTRACK_FUZZ_EXAMPLES=": "a long fuzzing session",
+}
+"""Shell lines not run here, by their start, and why."""
 
 
-def test_the_extending_guide_runs():
-    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
-    assert len(blocks) >= 5
-    namespace = {"__name__": "extending"}
+def _blocks(path, lang):
+    return re.findall(rf"```{lang}\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def _commands(path):
+    """Every command of a file's bash blocks: comments dropped, ``a && b`` split."""
+    out = []
+    for block in _blocks(path, "bash"):
+        for line in block.splitlines():
+            line = line.split(" #", 1)[0].strip()
+            if line and not line.startswith("#"):
+                out += [part.strip() for part in line.split("&&")]
+    return out
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
+def test_the_python_blocks_run(doc, tmp_path, monkeypatch):
+    blocks = _blocks(doc, "python")
+    if doc.name == "extending.md":
+        assert len(blocks) >= 5
+    monkeypatch.chdir(tmp_path)  # files a block writes land here
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    namespace = {"__name__": doc.stem}
     for i, block in enumerate(blocks):
-        exec(compile(block, f"{DOC.name} block {i + 1}", "exec"), namespace)
+        for long, short in SMALLER.items():
+            block = block.replace(long, short)
+        exec(compile(block, f"{doc.name} python block {i + 1}", "exec"), namespace)
+
+
+SHELL = [(doc, cmd) for doc in DOCS for cmd in _commands(doc)]
+
+
+@pytest.mark.parametrize(("doc", "command"), SHELL, ids=[f"{d.name}: {c[:60]}" for d, c in SHELL])
+def test_the_shell_examples_run(doc, command, tmp_path):
+    skipped = next((why for start, why in NOT_RUN.items() if command.startswith(start)), None)
+    if skipped:
+        pytest.skip(skipped)
+    args = shlex.split(command)
+    if args[0] == "biotrack":
+        args = [sys.executable, "-m", "biotrack", *args[1:]]
+    elif args[0] == "python":
+        args[0] = sys.executable
+    else:
+        pytest.fail(f"{doc.name}: no rule to run {command!r}: add one to tests/test_docs.py (or to NOT_RUN, with why)")
+    args += next((extra for start, extra in SHELL_SMALLER.items() if command.startswith(start)), [])
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    out = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=900,
+                         env={**os.environ, "COLUMNS": "80"})
+    assert out.returncode == 0, f"{command}\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}"
+
+
+def test_the_api_reference_builds_from_the_docstrings(tmp_path):
+    require("pdoc")
+    out = subprocess.run([sys.executable, str(ROOT / "docs" / "api.py"), str(tmp_path)], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    index = (tmp_path / "biotrack.html").read_text()
+    assert "simulate" in index and "SimResult" in index
+    pages = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.html")}
+    assert {"biotrack/report.html", "biotrack/report/run_figures.html", "biotrack/compare.html"} <= pages, sorted(pages)
+    assert "animate_run" in (tmp_path / "biotrack" / "report" / "run_figures.html").read_text()

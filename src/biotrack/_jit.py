@@ -13,6 +13,7 @@ pays only for the kernels it uses. The cache is kept per state of the package's 
 import hashlib
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -61,16 +62,27 @@ def _prune_caches(parent, current):
         pass
 
 
+def _user_cache_dir():
+    """Where this platform keeps a user's caches: %LOCALAPPDATA% on Windows, ~/Library/Caches on macOS,
+    $XDG_CACHE_HOME or ~/.cache elsewhere."""
+    if sys.platform == "win32":
+        return Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+
+
 class _SourceDigestLocator(caching.UserProvidedCacheLocator):
     """Keeps biotrack's compiled kernels in a folder named by the digest of all its sources.
 
     numba checks a cached kernel only against its own file, so a kernel would keep running stale code
     after a kernel it calls, in another file, changed; under this locator any change of the sources
-    starts a fresh cache. The folder is under NUMBA_CACHE_DIR, or the user's cache directory; those of
+    starts a fresh cache. The folder is under NUMBA_CACHE_DIR, or the platform's cache directory
+    (``_user_cache_dir``); those of
     old source states are removed in time (``_prune_caches``).
     """
 
-    parent = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "biotrack")
+    parent = Path(os.environ.get("NUMBA_CACHE_DIR") or _user_cache_dir() / "biotrack")
     root = parent / f"kernels-{_source_digest()}"
     _pruned = False
 
@@ -95,6 +107,17 @@ class _SourceDigestLocator(caching.UserProvidedCacheLocator):
 
 
 caching.CacheImpl._locator_classes.insert(0, _SourceDigestLocator)
+
+
+def cache_is_cold():
+    """True when no kernel of this state of the sources has been compiled into the cache yet: the next
+    run compiles (20 to 30 s), and a command says so. One look at one folder; False under NUMBA_DISABLE_JIT."""
+    if numba.config.DISABLE_JIT:
+        return False
+    try:
+        return not any(_SourceDigestLocator.root.glob("*/*.nbi"))
+    except OSError:
+        return True
 
 jit = numba.njit(cache=True, error_model="numpy")
 """Compile a kernel (no Python objects inside, cached on disk between processes).

@@ -1,12 +1,19 @@
-"""The command line: parse, build the scenario, simulate, print or save. Nothing else lives here."""
+"""The command line: parse, build the scenario, simulate, print or save. Nothing else lives here.
+
+Every command that takes ``--seed`` defaults to ``scenario.DEFAULT_SEED`` (0) unless the scenario or
+suite file names a seed of its own. What a person reads goes through ``report.console`` (tables that
+keep every number at 80 columns); ``--json`` is for programs.
+"""
 
 import functools
 import json
+import math
 import sys
+from pathlib import Path
 
 import click
 
-from .scenario import load_scenario, parse_value, shipped_scenarios
+from .scenario import DEFAULT_SEED, load_scenario, parse_value, shipped_scenarios
 
 
 def _clean_errors(fn):
@@ -33,6 +40,50 @@ def _overrides(pairs):
     return out
 
 
+def _console(stderr=False):
+    from rich.console import Console
+
+    return Console(stderr=stderr)
+
+
+def _strict(value):
+    """A JSON document with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
+
+
+def _simulate(sc, runs, seed):
+    from .report.console import compiling
+    from .sim.simulation import simulate
+
+    with compiling():
+        return simulate(sc, runs=runs, seed=seed)
+
+
+def _result_of(source, settings, runs, seed):
+    """A saved result (``.npz``) as it is, or a scenario (shipped name or TOML file) simulated."""
+    from .analysis.results import SimResult
+
+    if source.endswith(".npz") and Path(source).is_file():
+        if settings:
+            raise ValueError("--set changes a scenario; a saved result is shown as it was run")
+        return SimResult.load(source)
+    return _simulate(load_scenario(source, _overrides(settings)), runs, seed)
+
+
+SET = click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
+SEED = click.option("--seed", default=None, type=click.IntRange(min=0),
+                    help=f"Seed (default: the scenario's, {DEFAULT_SEED} unless its file says).")
+RUN = click.option("--run", "run_index", default=0, show_default=True, type=click.IntRange(min=0),
+                   help="Which run to plot or animate.")
+FPS = click.option("--fps", default=25, show_default=True, type=click.IntRange(1, 120), help="Frames per second of the animation.")
+
+
 @click.group()
 @click.version_option(package_name="biotrack")
 def main():
@@ -48,51 +99,118 @@ def list_scenarios():
 
 @main.command()
 @click.argument("scenario")
-@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Monte Carlo runs.")
-@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the scenario's).")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
-@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
-@click.option("--save", type=click.Path(dir_okay=False, writable=True), help="Save the full result (.npz).")
+@SET
 @_clean_errors
-def run(scenario, runs, seed, settings, as_json, save):
+def show(scenario, settings):
+    """Print SCENARIO (a shipped name or a TOML file), with any --set applied, as a TOML file of its own:
+    save it, change it, run it with `biotrack run FILE.toml`."""
+    sc = load_scenario(scenario, _overrides(settings))
+    click.echo(sc.to_toml(), nl=False)
+
+
+@main.command()
+@click.argument("scenario")
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Monte Carlo runs.")
+@SEED
+@SET
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics, the scenario as run and the consistency as one JSON object.")
+@click.option("--save", type=click.Path(dir_okay=False, writable=True), help="Save the full result (.npz).")
+@click.option("--plot", "plot_to", type=click.Path(dir_okay=False, writable=True), help="Draw a run's figure (.png, .svg, .pdf).")
+@click.option("--animate", "animate_to", type=click.Path(dir_okay=False, writable=True), help="Animate a run (.gif, .mp4).")
+@RUN
+@FPS
+@_clean_errors
+def run(scenario, runs, seed, settings, as_json, save, plot_to, animate_to, run_index, fps):
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
-    from .sim.simulation import simulate
+    from .report.console import metrics_table
 
     sc = load_scenario(scenario, _overrides(settings))
-    result = simulate(sc, runs=runs, seed=seed)
+    if run_index >= runs:
+        raise ValueError(f"--run must be below --runs ({runs}), got {run_index}")
+    result = _simulate(sc, runs, seed)
     metrics = result.metrics()
-    if save:
-        result.save(save)
     replayable = sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
     consistency = result.consistency() if replayable else None  # NEES / NIS against chi-square
+    wrote = _write_outputs(result, save, plot_to, animate_to, run_index, fps)
     if as_json:
-        click.echo(json.dumps({"scenario": sc.name, "runs": runs, "seed": result.seed, "metrics": metrics.to_dict(),
-                               "consistency": None if consistency is None else consistency.to_dict()}))
+        doc = {"scenario": sc.name, "runs": runs, "seed": result.seed, "scenario_as_run": sc.to_dict(),
+               "metrics": metrics.to_dict(), "consistency": None if consistency is None else consistency.to_dict(),
+               "files": [str(p) for p in wrote]}
+        click.echo(json.dumps(_strict(doc), allow_nan=False))
         return
-    _print_table(sc, result, metrics)
+    console = _console()
+    title = f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {result.runs} run(s), seed {result.seed}"
+    console.print(metrics_table(title, metrics))
     if consistency is not None:
-        click.echo(consistency.summary())
+        console.print(consistency.summary())
+    for path in wrote:
+        console.print(f"wrote {path}")
 
 
-def _print_table(sc, result, metrics):
-    from rich.console import Console
-    from rich.table import Table
+def _write_outputs(result, save, plot_to, animate_to, run_index, fps):
+    """The files a command was asked for; returns their paths."""
+    wrote = []
+    if save:
+        result.save(save)
+        wrote.append(Path(save))
+    if plot_to:
+        wrote.append(_save_plot(result, plot_to, run_index))
+    if animate_to:
+        wrote.append(_save_animation(result, animate_to, run_index, fps))
+    return wrote
 
-    from .analysis.metrics import UNITS
 
-    table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {result.runs} run(s), seed {result.seed}")
-    for col in ("metric", "mean", "std", "95% CI of the mean", "unit"):
-        table.add_column(col, justify="left" if col in ("metric", "unit") else "right", no_wrap=True)
-    for name, s in metrics.summary().items():
-        lo, hi = s["ci95"]
-        table.add_row(name, f"{s['mean']:.5g}", f"{s['std']:.2g}", f"[{lo:.4g}, {hi:.4g}]", UNITS[name])
-    Console().print(table)
+def _save_plot(result, out, run_index):
+    from .report.run_figures import plot_run, save_figure
+
+    return save_figure(plot_run(result, run_index), out)
+
+
+def _save_animation(result, out, run_index, fps):
+    from .report.run_figures import animate_run
+
+    with _console(stderr=True).status(f"drawing {out}"):
+        return animate_run(result, out, run=run_index, fps=fps)
+
+
+@main.command()
+@click.argument("source", metavar="SCENARIO|RESULT.npz")
+@SET
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Runs to simulate (a scenario).")
+@SEED
+@RUN
+@click.option("--out", type=click.Path(dir_okay=False, writable=True), help="Figure file (.png, .svg, .pdf; default NAME.png).")
+@_clean_errors
+def plot(source, settings, runs, seed, run_index, out):
+    """Draw one run: (a) position, (b) angular and (c) linear velocity against the reference, with the
+    measurements and the estimate where there are."""
+    result = _result_of(source, settings, runs, seed)
+    path = _save_plot(result, out or f"{result.name}.png", run_index)
+    click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("source", metavar="SCENARIO|RESULT.npz")
+@SET
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Runs to simulate (a scenario).")
+@SEED
+@RUN
+@FPS
+@click.option("--out", type=click.Path(dir_okay=False, writable=True),
+              help="Animation file: .gif (Pillow) or .mp4 (ffmpeg, pip install 'biotrack[anim]'); default NAME.gif.")
+@_clean_errors
+def animate(source, settings, runs, seed, run_index, fps, out):
+    """Animate one run: the robot with its wheels, the reference ahead, the trail, the measurements, the
+    estimate with its 95% ellipse, and v and ω as they are commanded."""
+    result = _result_of(source, settings, runs, seed)
+    path = _save_animation(result, out or f"{result.name}.gif", run_index, fps)
+    click.echo(f"wrote {path}")
 
 
 @main.command()
 @click.argument("suite", default="standard")
-@click.option("--runs", default=None, type=click.IntRange(min=2), help="Monte Carlo runs per cell (default: the suite's).")
-@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the suite's).")
+@click.option("--runs", default=None, type=click.IntRange(min=1), help="Monte Carlo runs per cell (default: the suite's).")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help=f"Seed (default: the suite's, {DEFAULT_SEED} unless its file says).")
 @click.option("--out", default="biotrack-compare", show_default=True, type=click.Path(file_okay=False), help="Output folder.")
 @click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes (default: one per core).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field of every scenario.")
@@ -104,41 +222,36 @@ def _print_table(sc, result, metrics):
 @_clean_errors
 def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
-    from rich.console import Console
-    from rich.progress import Progress
+    from .studies.compare import run_suite
+    from .report.console import compiling
 
-    from .studies.compare import load_suite, run_suite
-
-    s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
-    overrides = _overrides(settings)
-    cells = len(s.cells(overrides))
-    with Progress(transient=True) as bar:
-        task = bar.add_task(f"{s.name}: {cells} cells x {runs or s.runs} runs", total=cells)
-        result = run_suite(s, runs=runs, seed=seed, overrides=overrides, jobs=jobs, progress=lambda cell: bar.advance(task))
+    with compiling(timed=False):
+        result = run_suite(suite, runs=runs, seed=seed, overrides=_overrides(settings), jobs=jobs, progress=True,
+                           paths=paths or None, conditions=conditions or None, filters=filters or None,
+                           only_controllers=controllers or None)
     written = result.save(out, figures=not no_figures)
-    console = Console()
+    console = _console()
     console.print(_ranks_table(result))
     for path in written:
         console.print(f"wrote {path}")
 
 
 def _ranks_table(result):
-    from rich.table import Table
+    from .report.console import table
 
     ranks = result.mean_ranks()
-    table = Table(title=f"{result.suite.name}: mean rank by {result.suite.rank_by} over the paths ({result.runs} runs, seed {result.seed})")
-    for col in ("controller", "filter", *ranks.columns):
-        table.add_column(col, justify="left" if col in ("controller", "filter") else "right")
+    t = table(f"{result.suite.name}: mean rank by {result.suite.rank_by} over the paths ({result.runs} runs, seed {result.seed})",
+              ("controller", "filter", *ranks.columns), numeric=tuple(ranks.columns))
     for (controller, filt), row in ranks.iterrows():
-        table.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
-    return table
+        t.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
+    return t
 
 
 @main.command()
 @click.option("--out", default="biotrack-report", show_default=True, type=click.Path(file_okay=False, writable=True),
               help="Folder for the report, figures and metrics.")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per noise setting.")
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
+@click.option("--seed", default=DEFAULT_SEED, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Processes to spread the simulations over (worth it for large --runs). The numbers do not depend on it.")
 @_clean_errors
@@ -152,19 +265,27 @@ def reproduce(out, runs, seed, jobs):
 
 @main.command("future-work")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per arm.")
-@click.option("--seed", default=1, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
+@click.option("--seed", default=DEFAULT_SEED, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field in every arm, e.g. T=5.")
 @click.option("--out", type=click.Path(dir_okay=False, writable=True), help="Also write the Markdown to this file.")
+@click.option("--markdown", is_flag=True, help="Print Markdown (the default when the output is not a terminal).")
 @_clean_errors
-def future_work(runs, seed, settings, out):
+def future_work(runs, seed, settings, out, markdown):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
-    the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
-    from pathlib import Path
-
+    the SVSF under a 10% wheel-radius mismatch; prints tables and the answers."""
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
+    from .report.console import compiling, future_work_tables
 
-    text = to_markdown(answer(runs=runs, seed=seed, overrides=_overrides(settings)))
+    with compiling(timed=False):
+        findings = answer(runs=runs, seed=seed, overrides=_overrides(settings))
+    text = to_markdown(findings)
     if out:
         Path(out).write_text(text + "\n")
-    click.echo(text)
+    console = _console()
+    if markdown or not console.is_terminal:
+        click.echo(text)
+    else:
+        console.print(future_work_tables(findings))
+    if out:
+        _console(stderr=True).print(f"wrote {out}")

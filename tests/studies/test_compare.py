@@ -190,7 +190,7 @@ def test_one_run_gives_means_without_intervals_and_intervals_never_go_below_zero
     values = np.array([0.0, 0.0, 0.0, 1.0])  # a mean of 0.25 whose t interval reaches below 0
     assert interval95(values)[1] < 0
     assert interval95(values, 0.0)[1] == 0.0
-    from biotrack.metrics import Metrics, floor
+    from biotrack.analysis.metrics import Metrics, floor
 
     assert floor("tracking_rmse") == 0.0 and floor("peak_speed") is None
     summary = Metrics({"tracking_rmse": values, "peak_speed": values - 0.5}).summary()

@@ -1,8 +1,14 @@
-"""The console side of ``biotrack reproduce``: a rich progress bar while it runs, a summary table at the end."""
+"""What the command line prints for a person: tables that keep every number at 80 columns, the progress
+of ``biotrack reproduce`` and its summary, the future-work findings as tables, and a line while the
+kernels compile on first use. Programs read ``--json`` instead (``biotrack run --json``)."""
 
+import contextlib
+import math
 import time
 
-from rich.console import Console
+from rich import box
+from rich.console import Console, Group
+from rich.text import Text
 from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -67,22 +73,108 @@ _STYLE = {"confirmed": "green", "confirmed with a correction": "yellow", "not co
 
 
 def summary_table(report, builders, seconds):
-    """Per section: its simulations (ran / failed), its verdict and the numbers behind it."""
-    table = Table(title=f"biotrack reproduce: seed {report.config.seed}, {report.config.runs} Monte Carlo runs, {seconds:.1f} s")
-    for col in ("section", "simulations", "verdict", "the numbers"):
-        table.add_column(col, overflow="fold")
+    """Per section: its title, its simulations (ran / failed), its verdict and the numbers behind it,
+    each section a block of its own (the numbers wrap under it, so nothing is cut at 80 columns)."""
+    title = Text(f"biotrack reproduce: seed {report.config.seed}, {report.config.runs} Monte Carlo runs, {seconds:.1f} s",
+                 style="bold")
+    blocks = [title]
     for builder, section in zip(builders, report.sections):
         keys = {s.key for s in builder.simulations(report.config)}
         failed = sum(1 for k in keys if not report.outcomes[k].ok)
-        sims = f"{len(keys) - failed}/{len(keys)} ran" + (f", [red]{failed} failed[/red]" if failed else "")
+        sims = f"{len(keys) - failed}/{len(keys)} simulations ran" + (f", [red]{failed} failed[/red]" if failed else "")
         if section.error:
-            table.add_row(section.title, sims, "[red]not built[/red]", section.error)
+            verdict, numbers = "[red]not built[/red]", section.error
         elif section.verdict:
-            v = section.verdict
-            table.add_row(section.title, sims, f"[{_STYLE[v.verdict]}]{v.verdict}[/]", v.because)
+            verdict, numbers = f"[{_STYLE[section.verdict.verdict]}]{section.verdict.verdict}[/]", section.verdict.because
         else:
-            table.add_row(section.title, sims, "–", "")
-    return table
+            verdict, numbers = "–", ""
+        blocks.append(Text.from_markup(f"\n[bold]{section.title}[/bold]\n  verdict: {verdict} ({sims})"))
+        if numbers:
+            blocks.append(Text("  " + numbers, style="dim" if not section.error else ""))
+    return Group(*blocks)
+
+
+# ---- tables for the command line -----------------------------------------------------------------------
+
+
+def number(x, digits=4):
+    """A number in ``digits`` significant digits ("–" where there is none: a single run's interval)."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if float(x).is_integer() and abs(x) < 1e9:  # counts stay whole: 1001, not 1e+03
+        return str(int(x))
+    return f"{x:.{digits}g}"
+
+
+def interval(lo, hi, digits=3):
+    """"[lo, hi]" in the fewest digits (from ``digits`` up to 6) that tell the two bounds apart."""
+    for d in range(digits, 7):
+        a, b = number(lo, d), number(hi, d)
+        if a != b:
+            break
+    return f"[{a}, {b}]"
+
+
+def table(title, columns, numeric=(), whole=()):
+    """A table that fits 80 columns: light rules, no side borders, numeric columns right-aligned, the
+    ``whole`` columns never broken, other cells wrapped (never cut) when the terminal is narrower still."""
+    t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False, title_justify="left")
+    for col in columns:
+        t.add_column(col, justify="right" if col in numeric else "left", overflow="fold", no_wrap=col in whole)
+    return t
+
+
+def metrics_table(title, metrics):
+    """Per metric: mean, std and the 95% interval of the mean over the runs, and its unit."""
+    from ..analysis.metrics import UNITS
+
+    t = table(title, ("metric", "mean", "std", "95% interval", "unit"), numeric=("mean", "std", "95% interval"),
+              whole=("metric", "mean", "std", "95% interval", "unit"))
+    for name, s in metrics.summary().items():
+        ci = "–" if s["ci95"] is None else interval(*s["ci95"])
+        t.add_row(name, number(s["mean"]), number(s["std"], 2), ci, UNITS.get(name, ""))
+    return t
+
+
+def future_work_tables(findings):
+    """The future-work findings as tables: per study and scenario the arms' means and the half-widths of
+    their 95% intervals (a metric per column, "± half" under the mean; the Markdown, ``--markdown``, gives
+    the bounds) and the answer with its numbers."""
+    from ..studies import future_work as fw
+    from ..analysis.metrics import UNITS
+
+    parts = [Text("The thesis's future-work claims, by Monte Carlo", style="bold")]
+    for f in findings:
+        columns = ("arm", *(f"{m} ({UNITS[m]})" for m in fw.METRICS))
+        t = table(f"{f.study.question} ({f.scenario}): {f.runs} runs, seed {f.seed}; mean ± half-width of the 95% "
+                  "interval of the mean",
+                  columns, numeric=columns[1:])
+        for arm in f.study.arms:
+            cells = []
+            for m in fw.METRICS:
+                mean, lo, hi = fw.interval(f.per_run[arm.name][m])
+                cells.append(f"{number(mean)}\n± {number((hi - lo) / 2, 2)}")
+            t.add_row(arm.name, *cells)
+        parts += [Text(""), t, Text(fw.answer_text(f), style="bold"),
+                  Text("Reproduce an arm: " + f.command(f.study.challenger), style="dim")]
+    return Group(*parts)
+
+
+@contextlib.contextmanager
+def compiling(console=None, timed=True):
+    """Says "compiling kernels, first run only" on stderr while the body runs, when the kernel cache
+    of this state of the sources is empty (``_jit.cache_is_cold``); silent otherwise."""
+    from .._jit import cache_is_cold
+
+    if not cache_is_cold():
+        yield
+        return
+    console = console or Console(stderr=True)
+    start = time.perf_counter()
+    console.print("compiling kernels, first run only (about 20-30 s; later runs load them from the cache)", style="yellow")
+    yield
+    if timed:
+        console.print(f"compiled and ran in {time.perf_counter() - start:.0f} s", style="yellow")
 
 
 def run(out, runs, seed, workers=1, sections=None):
@@ -93,7 +185,7 @@ def run(out, runs, seed, workers=1, sections=None):
     config = ReportConfig(runs=runs, seed=seed)
     console = Console()
     start = time.perf_counter()
-    with RichProgress(runs, Console(stderr=True)) as progress:
+    with compiling(timed=False), RichProgress(runs, Console(stderr=True)) as progress:
         report = reproduce(out, config, builders, progress, workers=workers)
     seconds = time.perf_counter() - start
     console.print(summary_table(report, builders, seconds))

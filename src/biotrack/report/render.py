@@ -73,7 +73,9 @@ def markdown(report):
         out += ["**Incomplete:** " + "; ".join(report.problems), ""]
     out += ["## Verdicts", "", _md_table(("claim", "verdict", "the numbers"), _verdict_rows(report)), ""]
     out += ["## Figures", "", "Every figure of the thesis's Chapter 4 and Fig. 5.1, redrawn from our simulations with "
-            "the thesis's three panels: (a) position, (b) angular velocity, (c) linear velocity.", "",
+            "the thesis's panels: (a) position, (b) angular velocity, (c) linear velocity; where two loops are compared, also "
+            "a close-up of (a), (d) each loop's distance to the reference and (e) the estimate's error against the "
+            "measurement's; Fig. 4.14 the velocity errors, as the thesis has it.", "",
             _md_table(("figure", "section", "files"), _figure_rows(report)), ""]
     for s in report.sections:
         out += [f"## {s.title}", ""]
@@ -150,7 +152,9 @@ def to_html(report, figure_dir):
     links = "".join(f'<tr><td><a href="#{html.escape(f.name)}">{_inline(f.caption.split(":")[0])}</a></td>'
                     f'<td>{_inline(s.title)}</td><td>figures/{html.escape(f.name)}.png, .svg</td></tr>' for f, s in _figures(report))
     parts.append("<h2>Figures</h2><p>Every figure of the thesis's Chapter 4 and Fig. 5.1, redrawn from our simulations with "
-                 "the thesis's three panels: (a) position, (b) angular velocity, (c) linear velocity. The PNG and SVG files are "
+                 "the thesis's panels: (a) position, (b) angular velocity, (c) linear velocity; where two loops are compared, also "
+                 "a close-up of (a), (d) each loop's distance to the reference and (e) the estimate's error against the "
+                 "measurement's; Fig. 4.14 the velocity errors, as the thesis has it. The PNG and SVG files are "
                  "in the report's <code>figures</code> folder.</p>"
                  '<div class="scroll"><table><thead><tr><th>figure</th><th>section</th><th>files</th></tr></thead>'
                  f"<tbody>{links}</tbody></table></div>")

@@ -252,7 +252,9 @@ def run_suite(suite, runs=None, seed=None, overrides=None, jobs=None, progress=N
     ``paths``, ``conditions``, ``filters`` and ``only_controllers`` (names) narrow the suite as
     ``biotrack compare --path/--condition/--filter/--controller`` do; ``controllers`` adds controllers
     of your own, ``{name: controller object}``, next to the suite's. ``jobs`` processes share the work
-    (None, the default: one per core, as the command line does; 1: this process). ``progress`` is True
+    (None, the default: one per core, as the command line does, or this process alone when the suite
+    has controllers of your own, which a spawned process could not import from a notebook; 1: this
+    process). ``progress`` is True
     for a progress bar on stderr, or a function called with each cell as it finishes. The numbers do
     not depend on ``jobs`` or on the order the work finishes in. One run gives means without intervals.
     """
@@ -276,7 +278,9 @@ def run_suite(suite, runs=None, seed=None, overrides=None, jobs=None, progress=N
     parts = [dict() for _ in cells]  # cell -> {first run id: outcome}
 
     tasks = _tasks(cells, runs)
-    jobs = min((os.cpu_count() or 1) if jobs is None else jobs, len(tasks))
+    if jobs is None:  # one process per core; controllers of your own stay in this one (a spawned process would
+        jobs = 1 if any(c.component is not None for c in cells) else (os.cpu_count() or 1)  # have to import them)
+    jobs = min(jobs, len(tasks))
     expected = Counter(i for i, _ in tasks)
 
     with _progress_bar(progress, f"{suite.name}: {len(cells)} cells x {runs} runs", len(cells)) as done:
