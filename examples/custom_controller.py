@@ -39,13 +39,14 @@ class GentleBackstepping(Controller):
 def main(quick=False):
     mine = check_controller(GentleBackstepping())  # a ValueError names the rule it breaks
     T = {"T": 3.0} if quick else {}
+    shorter = {**T, "disturbance.kick_time": 1.5} if quick else None
     scenario = biotrack.load_scenario("circle-noise", {"controller.type": "backstepping", **T})
     runs = 3 if quick else 50
     plain = biotrack.simulate(scenario, runs=runs).metrics().summary()
     gentle = biotrack.simulate(scenario, runs=runs, controller=mine).metrics().summary()
     for name in ("initial_speed_jump", "peak_accel", "steady_tracking_rmse"):
         print(f"{name:20s} backstepping {plain[name]['mean']:.4g}   gentle {gentle[name]['mean']:.4g}")
-    table = run_suite("examples/my-suite.toml", runs=2 if quick else None, overrides=T or None, paths=["circle"],
+    table = run_suite("examples/my-suite.toml", runs=2 if quick else None, overrides=shorter, paths=["circle"],
                       controllers={"gentle": mine}).summary()
     print(table[["scenario", "controller", "filter", "steady_tracking_rmse", "rank"]].to_string(index=False))
     return plain, gentle, table

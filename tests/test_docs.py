@@ -7,6 +7,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -36,7 +37,8 @@ NOT_RUN = {
 
 
 def _blocks(path, lang):
-    return re.findall(rf"```{lang}\n(.*?)```", path.read_text(), flags=re.S)
+    """The fenced blocks of a language, dedented (a block inside a list item is indented)."""
+    return [textwrap.dedent(b) for b in re.findall(rf"```{lang}\n(.*?)```", path.read_text(), flags=re.S)]
 
 
 def _commands(path):

@@ -65,7 +65,8 @@ def test_the_cli_prints_and_writes_the_report(tmp_path):
     out = CliRunner().invoke(main, ["future-work", "--runs", "2", "--set", "T=0.3", "--out", str(tmp_path / "fw.md")])
     assert out.exit_code == 0, out.output
     assert "Under a 10% wheel-radius mismatch" in out.output
-    assert (tmp_path / "fw.md").read_text().strip() == out.output.strip()
+    assert (tmp_path / "fw.md").read_text().strip() == out.stdout.strip()  # not a terminal: the Markdown
+    assert f"wrote {tmp_path / 'fw.md'}" in " ".join(out.stderr.split())
     bad = CliRunner().invoke(main, ["future-work", "--runs", "2", "--set", "T=-1"])
     assert bad.exit_code == 2 and "T must be a finite number > 0" in bad.output
 
