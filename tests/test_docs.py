@@ -21,7 +21,7 @@ SMALLER = {"runs=1_000_000": "runs=2_000"}
 
 SHELL_SMALLER = {
     "biotrack reproduce": ["--runs", "2"],
-    "biotrack compare": ["--runs", "1", "--path", "line", "--condition", "clean", "--set", "T=2", "--no-figures"],
+    "biotrack compare": ["--runs", "1", "--condition", "clean", "--set", "T=2", "--no-figures"],
     "biotrack animate": ["--fps", "4"],
     "biotrack future-work": ["--runs", "2", "--set", "T=1"],
 }
