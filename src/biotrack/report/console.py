@@ -8,6 +8,7 @@ import time
 
 from rich import box
 from rich.console import Console, Group
+from rich.padding import Padding
 from rich.text import Text
 from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
@@ -90,7 +91,7 @@ def summary_table(report, builders, seconds):
             verdict, numbers = "–", ""
         blocks.append(Text.from_markup(f"\n[bold]{section.title}[/bold]\n  verdict: {verdict} ({sims})"))
         if numbers:
-            blocks.append(Text("  " + numbers, style="dim" if not section.error else ""))
+            blocks.append(Padding(Text(numbers, style="dim" if not section.error else ""), (0, 0, 0, 2)))
     return Group(*blocks)
 
 

@@ -51,7 +51,7 @@ class Trace:
 @dataclass(frozen=True)
 class Zoom:
     """A close-up of the position panel: the window of half-widths dx, dy (m) around the last trace's
-    robot at time t (s). A figure with a close-up also shows each loop's distance to the reference and
+    robot and the reference at time t (s), wider where the two are further apart. A figure with a close-up also shows each loop's distance to the reference and
     its estimation error over time: where loops are compared, what differs between them."""
 
     t: float
@@ -170,11 +170,14 @@ def experiment_figure(title, traces, equal_aspect=False, zoom=None):
 
 
 def _close_up(ax_p, ax_z, traces, widths, zoom):
-    """The window of ``zoom`` around the last trace's robot, drawn as its own panel and marked on (a)."""
+    """The window of ``zoom`` around the last trace's robot and the reference at that time (widened to
+    hold both, so the offset between them shows), drawn as its own panel and marked on (a)."""
     last = traces[-1]
     k = int(np.argmin(np.abs(last.result.time - zoom.t)))
-    cx, cy = last.result.true_pose[last.run, k, :2]
-    x0, x1, y0, y1 = cx - zoom.dx, cx + zoom.dx, cy - zoom.dy, cy + zoom.dy
+    robot, ref = last.result.true_pose[last.run, k, :2], last.result.reference[k, :2]
+    (cx, cy), (gx, gy) = (robot + ref) / 2, np.abs(robot - ref) / 2
+    hx, hy = max(zoom.dx, gx + 0.3 * zoom.dx), max(zoom.dy, gy + 0.3 * zoom.dy)
+    x0, x1, y0, y1 = cx - hx, cx + hx, cy - hy, cy + hy
     _positions(ax_z, traces, widths, labelled=True)
     ax_z.set_xlim(x0, x1)
     ax_z.set_ylim(y0, y1)
