@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import biotrack
-from biotrack.studies.compare import run_suite
 from biotrack.control import Controller, check_controller
+from biotrack.studies.compare import run_suite
 
 
 @dataclass(frozen=True)

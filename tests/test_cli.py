@@ -98,8 +98,8 @@ def test_future_work_renders_as_tables_that_keep_every_number():
     import numpy as np
     from rich.console import Console
 
-    from biotrack.studies import future_work as fw
     from biotrack.report.console import future_work_tables, number
+    from biotrack.studies import future_work as fw
 
     study = fw.STUDIES[1]
     rng = np.random.default_rng(3)
@@ -139,9 +139,9 @@ def test_a_cold_kernel_cache_is_said_before_compiling(tmp_path, monkeypatch):
 
 def test_every_command_has_one_default_seed():
     from biotrack import cli
-    from biotrack.studies.compare import load_suite
     from biotrack.report import ReportConfig
     from biotrack.scenario import DEFAULT_SEED, load_scenario, shipped_scenarios
+    from biotrack.studies.compare import load_suite
 
     assert DEFAULT_SEED == 0
     for command in ("reproduce", "future-work"):

@@ -11,6 +11,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+
 from conftest import require
 
 ROOT = Path(__file__).resolve().parents[1]

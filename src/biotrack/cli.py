@@ -222,8 +222,8 @@ def animate(source, settings, runs, seed, run_index, fps, out):
 @_clean_errors
 def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
-    from .studies.compare import run_suite
     from .report.console import compiling
+    from .studies.compare import run_suite
 
     with compiling(timed=False):
         result = run_suite(suite, runs=runs, seed=seed, overrides=_overrides(settings), jobs=jobs, progress=True,
@@ -273,9 +273,9 @@ def reproduce(out, runs, seed, jobs):
 def future_work(runs, seed, settings, out, markdown):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
     the SVSF under a 10% wheel-radius mismatch; prints tables and the answers."""
+    from .report.console import compiling, future_work_tables
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
-    from .report.console import compiling, future_work_tables
 
     with compiling(timed=False):
         findings = answer(runs=runs, seed=seed, overrides=_overrides(settings))

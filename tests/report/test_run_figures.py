@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from conftest import require
 
 import biotrack
 from biotrack.report import run_figures
+from conftest import require
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ import time
 from rich import box
 from rich.console import Console, Group
 from rich.padding import Padding
-from rich.text import Text
 from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
 from . import Progress as ProgressHooks
 
@@ -141,8 +141,8 @@ def future_work_tables(findings):
     """The future-work findings as tables: per study and scenario the arms' means and the half-widths of
     their 95% intervals (a metric per column, "± half" under the mean; the Markdown, ``--markdown``, gives
     the bounds) and the answer with its numbers."""
-    from ..studies import future_work as fw
     from ..analysis.metrics import UNITS
+    from ..studies import future_work as fw
 
     parts = [Text("The thesis's future-work claims, by Monte Carlo", style="bold")]
     for f in findings:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import _darker, _figure, colour, experiment_figure, Trace
+from .figures import Trace, _darker, _figure, colour, experiment_figure
 
 CHI2_2DOF_95 = 5.991464547107979
 """The 95% quantile of chi-square with 2 degrees of freedom: the 95% ellipse of a position estimate."""
