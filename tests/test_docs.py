@@ -97,5 +97,5 @@ def test_the_api_reference_builds_from_the_docstrings(tmp_path):
     index = (tmp_path / "biotrack.html").read_text()
     assert "simulate" in index and "SimResult" in index
     pages = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.html")}
-    assert {"biotrack/report.html", "biotrack/report/run_figures.html", "biotrack/compare.html"} <= pages, sorted(pages)
+    assert {"biotrack/report.html", "biotrack/report/run_figures.html", "biotrack/studies/compare.html"} <= pages, sorted(pages)
     assert "animate_run" in (tmp_path / "biotrack" / "report" / "run_figures.html").read_text()
