@@ -3,16 +3,21 @@
 Exit codes: 0 done; 1 the work failed (a simulation that went non-finite, an experiment or figure of
 the report that failed, memory that ran out); 2 bad input (the message names the key or option and
 the rule; output paths are checked before any work); 130 interrupted (Ctrl-C).
+
+Every command that takes ``--seed`` defaults to ``scenario.DEFAULT_SEED`` (0) unless the scenario or
+suite file names a seed of its own. What a person reads goes through ``report.console`` (tables that
+keep every number at 80 columns); ``--json`` is for programs.
 """
 
 import functools
 import sys
+from pathlib import Path
 
 import click
 
 from . import interrupts
 from .resources import MAX_RUNS
-from .scenario import load_scenario, parse_value, shipped_scenarios
+from .scenario import DEFAULT_SEED, load_scenario, parse_value, shipped_scenarios
 
 
 class RunFailed(Exception):
@@ -64,6 +69,39 @@ def _overrides(pairs):
 _FORCE = click.option("--force", is_flag=True, help="Replace existing output that is not a previous biotrack output.")
 
 
+def _console(stderr=False):
+    from rich.console import Console
+
+    return Console(stderr=stderr)
+
+
+def _simulate(sc, runs, seed):
+    from .report.console import compiling
+    from .sim.simulation import simulate
+
+    with compiling():
+        return simulate(sc, runs=runs, seed=seed)
+
+
+def _result_of(source, settings, runs, seed):
+    """A saved result (``.npz``) as it is, or a scenario (shipped name or TOML file) simulated."""
+    from .analysis.results import SimResult
+
+    if source.endswith(".npz") and Path(source).is_file():
+        if settings:
+            raise ValueError("--set changes a scenario; a saved result is shown as it was run")
+        return SimResult.load(source)
+    return _simulate(load_scenario(source, _overrides(settings)), runs, seed)
+
+
+SET = click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
+SEED = click.option("--seed", default=None, type=click.IntRange(min=0),
+                    help=f"Seed (default: the scenario's, {DEFAULT_SEED} unless its file says).")
+RUN = click.option("--run", "run_index", default=0, show_default=True, type=click.IntRange(min=0),
+                   help="Which run to plot or animate.")
+FPS = click.option("--fps", default=25, show_default=True, type=click.IntRange(1, 120), help="Frames per second of the animation.")
+
+
 @click.group()
 @click.version_option(package_name="biotrack")
 def main():
@@ -79,40 +117,61 @@ def list_scenarios():
 
 @main.command()
 @click.argument("scenario")
+@SET
+@_clean_errors
+def show(scenario, settings):
+    """Print SCENARIO (a shipped name or a TOML file), with any --set applied, as a TOML file of its own:
+    save it, change it, run it with `biotrack run FILE.toml`."""
+    sc = load_scenario(scenario, _overrides(settings))
+    click.echo(sc.to_toml(), nl=False)
+
+
+@main.command()
+@click.argument("scenario")
 @click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1, max=MAX_RUNS), help="Monte Carlo runs.")
-@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the scenario's).")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field by its dotted key.")
-@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object (strict: null, flagged, where a metric has no value).")
+@SEED
+@SET
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the metrics, the scenario as run and the consistency as one JSON object (strict: null, flagged, where a metric has no value).")
 @click.option("--save", type=click.Path(dir_okay=False), help="Save the full result (.npz).")
 @click.option("--metrics-only", is_flag=True,
               help="Keep the metrics only (streaming: memory grows with the runs alone); no NEES/NIS, no --save.")
+@click.option("--plot", "plot_to", type=click.Path(dir_okay=False), help="Draw a run's figure (.png, .svg, .pdf).")
+@click.option("--animate", "animate_to", type=click.Path(dir_okay=False), help="Animate a run (.gif, .mp4).")
+@RUN
+@FPS
 @_FORCE
 @_clean_errors
-def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
+def run(scenario, runs, seed, settings, as_json, save, metrics_only, plot_to, animate_to, run_index, fps, force):
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
     import numpy as np
 
     from . import resources, strict_json
     from .analysis.metrics import MAY_BE_UNDEFINED
     from .outputs import check_file
-    from .sim.simulation import simulate, simulate_metrics
+    from .report.console import compiling, metrics_table
+    from .sim.simulation import simulate_metrics
 
-    if save and metrics_only:
-        raise ValueError("--save keeps the histories, which --metrics-only does not: choose one")
-    if save:
-        check_file(save, "--save", force)
+    if metrics_only and (save or plot_to or animate_to):
+        raise ValueError("--save, --plot and --animate need the histories, which --metrics-only does not keep: choose")
+    if run_index >= runs:
+        raise ValueError(f"--run must be below --runs ({runs}), got {run_index}")
+    for path, option in ((save, "--save"), (plot_to, "--plot"), (animate_to, "--animate")):
+        if path:
+            check_file(path, option, force)
     sc = load_scenario(scenario, _overrides(settings))
     replayable = not metrics_only and sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
     resources.check_memory(sc, runs, histories=not metrics_only, consistency=replayable, runs_name="--runs")
     if metrics_only:
-        result, metrics = None, simulate_metrics(sc, runs=runs, seed=seed)
+        with compiling():
+            result, metrics = None, simulate_metrics(sc, runs=runs, seed=seed)
         for name, values in metrics.per_run.items():
             if name not in MAY_BE_UNDEFINED and not all(map(_finite, values)):
                 raise RunFailed(f"scenario {sc.name!r}: the simulation went non-finite ({name} has no value); "
                                 "run it without --metrics-only to see where")
     else:
         try:
-            result = simulate(sc, runs=runs, seed=seed)
+            result = _simulate(sc, runs, seed)
         except np.linalg.LinAlgError as exc:  # a filter's matrix gone singular: the run failed, not the input
             raise RunFailed(f"scenario {sc.name!r}: the simulation failed: {exc}") from None
         where = result.non_finite()
@@ -124,41 +183,90 @@ def run(scenario, runs, seed, settings, as_json, save, metrics_only, force):
     except np.linalg.LinAlgError as exc:  # a stored covariance that is singular: NEES has no value
         raise RunFailed(f"scenario {sc.name!r}: NEES/NIS could not be computed: {exc} (a singular covariance)"
                         + ("; nothing saved" if save else "")) from None
-    if save:  # last: a file is written only for a run that went through whole
-        result.save(save)
+    wrote = [] if result is None else _write_outputs(result, save, plot_to, animate_to, run_index, fps)  # last: only for a whole run
     used_seed = sc.seed if seed is None else seed
     if as_json:
-        click.echo(strict_json.dumps({"scenario": sc.name, "runs": runs, "seed": used_seed, "metrics": metrics.to_dict(),
-                                      "consistency": None if consistency is None else consistency.to_dict()}))
+        click.echo(strict_json.dumps({"scenario": sc.name, "runs": runs, "seed": used_seed, "scenario_as_run": sc.to_dict(),
+                                      "metrics": metrics.to_dict(), "consistency": None if consistency is None else consistency.to_dict(),
+                                      "files": [str(p) for p in wrote]}))
         return
-    _print_table(sc, runs, used_seed, metrics)
+    console = _console()
+    title = f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {runs} run(s), seed {used_seed}"
+    console.print(metrics_table(title, metrics))
     if consistency is not None:
-        click.echo(consistency.summary())
+        console.print(consistency.summary())
+    for path in wrote:
+        console.print(f"wrote {path}")
 
 
 def _finite(x):
     return x == x and abs(x) != float("inf")
 
 
-def _print_table(sc, runs, seed, metrics):
-    from rich.console import Console
-    from rich.table import Table
+def _write_outputs(result, save, plot_to, animate_to, run_index, fps):
+    """The files a command was asked for; returns their paths."""
+    wrote = []
+    if save:
+        result.save(save)
+        wrote.append(Path(save))
+    if plot_to:
+        wrote.append(_save_plot(result, plot_to, run_index))
+    if animate_to:
+        wrote.append(_save_animation(result, animate_to, run_index, fps))
+    return wrote
 
-    from .analysis.metrics import UNITS
 
-    table = Table(title=f"{sc.name}: {sc.controller.type} controller, filter {sc.filter.type}, {runs} run(s), seed {seed}")
-    for col in ("metric", "mean", "std", "95% CI of the mean", "unit"):
-        table.add_column(col, justify="left" if col in ("metric", "unit") else "right", no_wrap=True)
-    for name, s in metrics.summary().items():
-        lo, hi = s["ci95"]
-        table.add_row(name, f"{s['mean']:.5g}", f"{s['std']:.2g}", f"[{lo:.4g}, {hi:.4g}]", UNITS[name])
-    Console().print(table)
+def _save_plot(result, out, run_index):
+    from .report.run_figures import plot_run, save_figure
+
+    return save_figure(plot_run(result, run_index), out)
+
+
+def _save_animation(result, out, run_index, fps):
+    from .report.run_figures import animate_run
+
+    with _console(stderr=True).status(f"drawing {out}"):
+        return animate_run(result, out, run=run_index, fps=fps)
+
+
+@main.command()
+@click.argument("source", metavar="SCENARIO|RESULT.npz")
+@SET
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Runs to simulate (a scenario).")
+@SEED
+@RUN
+@click.option("--out", type=click.Path(dir_okay=False, writable=True), help="Figure file (.png, .svg, .pdf; default NAME.png).")
+@_clean_errors
+def plot(source, settings, runs, seed, run_index, out):
+    """Draw one run: (a) position, (b) angular and (c) linear velocity against the reference, with the
+    measurements and the estimate where there are."""
+    result = _result_of(source, settings, runs, seed)
+    path = _save_plot(result, out or f"{result.name}.png", run_index)
+    click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("source", metavar="SCENARIO|RESULT.npz")
+@SET
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(min=1), help="Runs to simulate (a scenario).")
+@SEED
+@RUN
+@FPS
+@click.option("--out", type=click.Path(dir_okay=False, writable=True),
+              help="Animation file: .gif (Pillow) or .mp4 (ffmpeg, pip install 'biotrack[anim]'); default NAME.gif.")
+@_clean_errors
+def animate(source, settings, runs, seed, run_index, fps, out):
+    """Animate one run: the robot with its wheels, the reference ahead, the trail, the measurements, the
+    estimate with its 95% ellipse, and v and ω as they are commanded."""
+    result = _result_of(source, settings, runs, seed)
+    path = _save_animation(result, out or f"{result.name}.gif", run_index, fps)
+    click.echo(f"wrote {path}")
 
 
 @main.command()
 @click.argument("suite", default="standard")
-@click.option("--runs", default=None, type=click.IntRange(min=2), help="Monte Carlo runs per cell (default: the suite's).")
-@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed (default: the suite's).")
+@click.option("--runs", default=None, type=click.IntRange(min=1), help="Monte Carlo runs per cell (default: the suite's).")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help=f"Seed (default: the suite's, {DEFAULT_SEED} unless its file says).")
 @click.option("--out", default="biotrack-compare", show_default=True, type=click.Path(file_okay=False), help="Output folder.")
 @click.option("--jobs", default=None, type=click.IntRange(min=1), help="Processes (default: one per core).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field of every scenario.")
@@ -171,43 +279,38 @@ def _print_table(sc, runs, seed, metrics):
 @_clean_errors
 def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters, force):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
-    from rich.console import Console
-    from rich.progress import Progress
-
     from .outputs import check_folder
-    from .studies.compare import load_suite, run_suite
+    from .report.console import compiling
+    from .studies.compare import run_suite
 
     check_folder(out, "--out", "comparison", force)
-    s = load_suite(suite).subset(paths or None, controllers or None, conditions or None, filters or None)
-    overrides = _overrides(settings)
-    cells = len(s.cells(overrides))
-    with Progress(transient=True) as bar:
-        task = bar.add_task(f"{s.name}: {cells} cells x {runs or s.runs} runs", total=cells)
-        result = run_suite(s, runs=runs, seed=seed, overrides=overrides, jobs=jobs, progress=lambda cell: bar.advance(task))
+    with compiling(timed=False):
+        result = run_suite(suite, runs=runs, seed=seed, overrides=_overrides(settings), jobs=jobs, progress=True,
+                           paths=paths or None, conditions=conditions or None, filters=filters or None,
+                           only_controllers=controllers or None)
     written = result.save(out, figures=not no_figures, force=force)
-    console = Console()
+    console = _console()
     console.print(_ranks_table(result))
     for path in written:
         console.print(f"wrote {path}")
 
 
 def _ranks_table(result):
-    from rich.table import Table
+    from .report.console import table
 
     ranks = result.mean_ranks()
-    table = Table(title=f"{result.suite.name}: mean rank by {result.suite.rank_by} over the paths ({result.runs} runs, seed {result.seed})")
-    for col in ("controller", "filter", *ranks.columns):
-        table.add_column(col, justify="left" if col in ("controller", "filter") else "right")
+    t = table(f"{result.suite.name}: mean rank by {result.suite.rank_by} over the paths ({result.runs} runs, seed {result.seed})",
+              ("controller", "filter", *ranks.columns), numeric=tuple(ranks.columns))
     for (controller, filt), row in ranks.iterrows():
-        table.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
-    return table
+        t.add_row(controller, filt, *(f"{v:.1f}" if v == v else "" for v in row))
+    return t
 
 
 @main.command()
 @click.option("--out", default="biotrack-report", show_default=True, type=click.Path(file_okay=False),
               help="Folder for the report, figures and metrics (replaced whole when complete).")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per noise setting.")
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
+@click.option("--seed", default=DEFAULT_SEED, show_default=True, type=click.IntRange(min=0), help="Seed of every experiment.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Processes to spread the simulations over (worth it for large --runs). The numbers do not depend on it.")
 @_FORCE
@@ -224,24 +327,34 @@ def reproduce(out, runs, seed, jobs, force):
 
 @main.command("future-work")
 @click.option("--runs", default=200, show_default=True, type=click.IntRange(min=2), help="Monte Carlo runs per arm.")
-@click.option("--seed", default=1, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
+@click.option("--seed", default=DEFAULT_SEED, show_default=True, type=click.IntRange(min=0), help="Seed (every arm shares the runs' noise).")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field in every arm, e.g. T=5.")
 @click.option("--out", type=click.Path(dir_okay=False), help="Also write the Markdown to this file.")
+@click.option("--markdown", is_flag=True, help="Print Markdown (the default when the output is not a terminal).")
 @_FORCE
 @_clean_errors
-def future_work(runs, seed, settings, out, force):
+def future_work(runs, seed, settings, out, markdown, force):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
-    the SVSF under a 10% wheel-radius mismatch; prints Markdown tables and the answers."""
+    the SVSF under a 10% wheel-radius mismatch; prints tables and the answers."""
     from .outputs import check_file, write_text
+    from .report.console import compiling, future_work_tables
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
 
     if out:
         check_file(out, "--out", force)
-    text = to_markdown(answer(runs=runs, seed=seed, overrides=_overrides(settings)))
+    with compiling(timed=False):
+        findings = answer(runs=runs, seed=seed, overrides=_overrides(settings))
+    text = to_markdown(findings)
     if out:
         write_text(out, text + "\n")
-    click.echo(text)
+    console = _console()
+    if markdown or not console.is_terminal:
+        click.echo(text)
+    else:
+        console.print(future_work_tables(findings))
+    if out:
+        _console(stderr=True).print(f"wrote {out}")
 
 
 @main.group()
