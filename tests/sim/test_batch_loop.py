@@ -120,3 +120,20 @@ def test_the_other_laws_run_compiled_as_they_run_through_the_python_loop(control
     m = biotrack.simulate_metrics(sc, runs=3)
     for key, values in python.metrics().per_run.items():
         np.testing.assert_allclose(m.per_run[key], values, rtol=1e-12, atol=1e-12, err_msg=key)
+
+
+def test_ctrl_c_ends_a_long_compiled_batch_within_seconds():
+    """The threads' queued pieces are cancelled on an interrupt: a batch of 20000 runs of 100 s stops at once."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-m", "biotrack", "run", "line-noise", "--metrics-only"]
+    subprocess.run([*command, "--runs", "2", "--set", "T=1"], capture_output=True, timeout=600, check=True)  # kernels cached
+    p = subprocess.Popen([*command, "--runs", "20000", "--set", "T=100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)
+    start = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in err and time.monotonic() - start < 5

@@ -117,16 +117,22 @@ def _in_threads(n, work):
     """work(lo, hi) over the runs 0..n-1 in pieces that the threads take in turn as they finish.
 
     Many small pieces (not one per thread) keep both cores busy on a shared machine, where one
-    thread may be held up; a piece is still thousands of robot-steps, so taking it costs nothing.
+    thread may be held up; a piece is still thousands of robot-steps, so taking it costs nothing. An
+    interrupt cancels the pieces not started, so it ends the call once the running ones are done.
     """
     count = max(1, min(threads(), n))
     if count == 1:
         work(0, n)
         return
     piece = max(1, min(256, -(-n // (8 * count))))
-    with ThreadPoolExecutor(count) as pool:
+    pool = ThreadPoolExecutor(count)
+    try:
         for f in [pool.submit(work, lo, min(lo + piece, n)) for lo in range(0, n, piece)]:
             f.result()
+    except BaseException:  # Ctrl-C included: drop the pieces not started (those running end within their piece)
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _histories(n, steps, record, law_state, faults):
