@@ -35,6 +35,13 @@ def _objects_twin(tracker):
     return other
 
 
+def _wild_tracker(sc):
+    """A tracker whose law has a gain of 1e9 (beyond what a scenario file may give: an object of one's own)."""
+    from biotrack.control import SlidingMode
+
+    return biotrack.Tracker(sc.reference, SlidingMode(K_X=1e9), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt)
+
+
 def _state(tracker):
     return tracker.estimate, tracker.covariance, tracker.status, tracker.stopped
 
@@ -144,8 +151,7 @@ def test_a_pose_1e308_off_is_refused_and_an_absurd_command_stops_the_robot(filt)
     poses = [(0.0, 2.5, 0.0), (1.7e308, 2.5, 0.0), (-1.7e308, 2.5, 0.0), (0.03, 2.5, 0.0), (0.04, 2.5, 0.01), (NAN, NAN, NAN), (0.06, 2.5, 0.0)]
     commands = [_step_both(tracker, objects, 0.01 * k, np.array(z)) for k, z in enumerate(poses)]
     assert all(u != (0.0, 0.0) for u in commands[1:]) and not tracker.stopped and np.all(np.isfinite(tracker.estimate))
-    wild = biotrack.load_scenario("line-noise", {"filter.type": filt, "controller.type": "sliding_mode", "controller.K_X": 1e9})
-    tracker = biotrack.Tracker.from_scenario(wild)
+    tracker = _wild_tracker(biotrack.load_scenario("line-noise", {"filter.type": filt}))
     objects = _objects_twin(tracker)
     assert _step_both(tracker, objects, 0.0, np.array([-1.0, 2.5, 0.0])) == (0.0, 0.0) and tracker.stopped and tracker.estimate is None
     assert _step_both(tracker, objects, 0.01, np.array([-1.0, 2.5, 0.0])) == (0.0, 0.0) and tracker.stopped
@@ -200,7 +206,7 @@ def test_bad_input_is_refused_and_changes_nothing(t, z, message):
 
 
 def test_time_must_increase_across_a_stop_too():
-    tracker = biotrack.Tracker.from_scenario(biotrack.load_scenario("line-noise", {"controller.type": "sliding_mode", "controller.K_X": 1e9}))
+    tracker = _wild_tracker(biotrack.load_scenario("line-noise"))
     objects = _objects_twin(tracker)
     for tr in (tracker, objects):
         tr.step(0.0, [0.0, 2.5, 0.0])

@@ -7,8 +7,9 @@ import pytest
 
 import biotrack
 from biotrack import StepStatus
-from biotrack.control import Bioinspired
+from biotrack.control import Bioinspired, SlidingMode
 from biotrack.estimation.health import CovarianceRepairWarning, RobotStoppedWarning
+from biotrack.sim import cycle
 
 
 @pytest.mark.parametrize("P0", [0.0, [1e-4, 0.0, 1e-4], [[1e-4, 1e-4, 0.0], [1e-4, 1e-4, 0.0], [0.0, 0.0, 1e-4]]], ids=["zero", "one zero variance", "rank 2"])
@@ -69,17 +70,16 @@ def test_a_bad_command_is_never_executed_the_robot_stops_and_the_warning_says_wh
 
 def test_the_compiled_loop_stops_the_robot_too():
     """Huge gains make the built-in law's command absurd at step 1: the compiled loop stops the robot as the objects do."""
-    sc = biotrack.load_scenario("line-4", {"controller.type": "sliding_mode", "controller.K_X": 1e8, "T": 1.0})
+    sc = biotrack.load_scenario("line-4", {"T": 1.0})
+    ctrl = SlidingMode(K_X=1e8)  # beyond what a scenario file may give (biotrack.bounds): an object of one's own
     with pytest.warns(RobotStoppedWarning, match="controller SlidingMode"):
-        compiled = biotrack.simulate(sc)
-    ctrl = sc.controller.build()
+        compiled = biotrack.simulate(sc, controller=ctrl)
     twin = type("OwnSlidingMode", (type(ctrl),), {})(**{x.name: getattr(ctrl, x.name) for x in dataclasses.fields(ctrl)})
     with pytest.warns(RobotStoppedWarning):
         objects = biotrack.simulate(sc, controller=twin)
     assert abs(compiled.v[0, 0]) < 10 and np.all(compiled.v[:, 1:] == 0) and np.all(compiled.measurement_status[:, 2:] & StepStatus.STOPPED)
     assert np.array_equal(compiled.true_pose, objects.true_pose) and np.array_equal(compiled.measurement_status, objects.measurement_status)
-    m = biotrack.simulate_metrics(sc).per_run
-    assert m["peak_speed"][0] == compiled.v[0, 0]
+    assert cycle.compiled_path(ctrl, sc.filter.build(sc.noise), sc.plant)
 
 
 def test_the_tracker_never_commands_an_absurd_speed():
