@@ -5,7 +5,6 @@ passes, the mark fails the suite, and it is to be removed (with the property tes
 
 import warnings
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -14,7 +13,8 @@ from biotrack.cli import main
 from biotrack.control import SlidingMode
 
 
-@pytest.mark.xfail(strict=True, reason="the compiled loop starts the UKF from a singular P0 unchecked (issue 16 item 1)")
+@pytest.mark.xfail(strict=True, reason="the run is repaired and finite now, but the stored covariance of step 0 is the singular P0 "
+                                        "as given, so the NEES of --json cannot be computed (exit 1)")
 @pytest.mark.parametrize("P0", ["0.0", "[1e-4, 0, 1e-4]"])
 def test_a_singular_starting_covariance_keeps_the_run_finite(P0):
     out = CliRunner().invoke(main, ["run", "line-noise", "--set", "T=0.2", "--set", f"filter.P0={P0}", "--json"])
@@ -30,9 +30,8 @@ def test_a_singular_p0_run_is_reported_as_failed_and_saves_nothing(tmp_path):
         assert "nothing saved" in out.output and not path.exists()
 
 
-@pytest.mark.xfail(strict=True, reason="the SVSF update inverts a singular matrix under absurd commands (issue 16 item 2)",
-                   raises=np.linalg.LinAlgError)
 def test_the_svsf_survives_an_absurd_gain_of_a_controller_object():
+    """An absurd command is never executed (the robot stops), so the SVSF never sees the motion that broke it."""
     sc = biotrack.load_scenario("line-noise", {"filter.type": "svsf", "noise.Q": 0.0, "noise.R": 1e-8, "T": 0.5,
                                                "controller.type": "sliding_mode"})
     with warnings.catch_warnings():
