@@ -63,7 +63,8 @@ def test_streaming_needs_bytes_per_run_not_per_step():
     assert peak <= estimate(sc, 20_000, histories=False) <= 1.5 * peak
 
 
-def test_too_large_a_run_is_refused_at_once_naming_t_dt_and_runs():
+def test_too_large_a_run_is_refused_at_once_naming_t_dt_and_runs(monkeypatch):
+    monkeypatch.setattr(resources, "available_memory", lambda: 8e9)  # as on an 8 GB machine, whatever this one has free
     sc = biotrack.load_scenario("line-noise", {"T": 1000.0, "dt": 1e-5})  # 1e8 steps: ~90 GB of histories
     start = time.perf_counter()
     with pytest.raises(ResourceError) as info:
