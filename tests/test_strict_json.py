@@ -39,7 +39,7 @@ def test_run_json_of_a_one_step_run_is_strict():
     assert out.exit_code == 0, out.output
     doc = _strict(out.stdout)
     assert doc["metrics"]["command_roughness"]["mean"] is None
-    assert "metrics.command_roughness.mean" in doc["null_values"]
+    assert doc["metrics"]["command_roughness"]["finite"] is False  # flagged by the metric itself (Metrics.to_dict)
     assert doc["metrics"]["peak_speed"]["mean"] is not None
 
 
