@@ -23,7 +23,7 @@ def run_generator(seed, run, stream=0):
     """The random generator of run ``run`` for a simulation seeded with ``seed``.
 
     Stream 0 (``SeedSequence(seed, spawn_key=(run,))``) draws the Gaussian noise; streams 1, 2, ...
-    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``plants.py``: 1-3)
+    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``sim.cycle``: 1-3)
     and sensor faults (``faults.py``: 4).
     """
     key = (run,) if stream == 0 else (run, stream)
