@@ -31,3 +31,20 @@ def require(module, extra=None):
 def require_fixture():
     """``require(module)`` as a fixture, for the tests that take it as an argument."""
     return require
+
+
+def user_pose_model():
+    """The thesis's model given as a user would: own Python functions, so the general kernels run."""
+    from biotrack.estimation import StateSpaceModel
+    from biotrack.estimation.models import pose_measurement_jacobian
+    from biotrack.geometry import POSE_ANGLES
+    from biotrack.robot import unicycle_jacobian, unicycle_model
+
+    def f(x, u, dt, params):
+        return unicycle_model(x, u, dt, params)
+
+    def h(x, params):
+        return x.copy()
+
+    return StateSpaceModel(f=f, h=h, F=unicycle_jacobian, H=pose_measurement_jacobian, n=3, m=3, nu=2,
+                           state_angles=POSE_ANGLES, meas_angles=POSE_ANGLES)

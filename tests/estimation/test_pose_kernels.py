@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 from biotrack.estimation import (
     ExtendedKalmanFilter,
     SigmaPoints,
-    StateSpaceModel,
     UnscentedKalmanFilter,
     ekf_predict,
     ekf_update,
@@ -21,21 +20,9 @@ from biotrack.estimation.health import REJECTED, REPAIRED, USED
 from biotrack.estimation.models import pose_measurement, pose_measurement_jacobian
 from biotrack.geometry import POSE_ANGLES
 from biotrack.robot import unicycle_jacobian, unicycle_model
+from conftest import user_pose_model
 
 NO_GATE = np.full(4, np.inf)
-
-
-def _user_pose_model():
-    """The thesis's model given as a user would: own Python functions, so the general kernels run."""
-
-    def f(x, u, dt, params):
-        return unicycle_model(x, u, dt, params)
-
-    def h(x, params):
-        return x.copy()
-
-    return StateSpaceModel(f=f, h=h, F=unicycle_jacobian, H=pose_measurement_jacobian, n=3, m=3, nu=2,
-                           state_angles=POSE_ANGLES, meas_angles=POSE_ANGLES)
 
 
 def _covariance(rng, spread):
@@ -111,7 +98,7 @@ def test_the_pose_innovations_equal_the_general_ones(seed, spread, kind):
     z[2] = np.nan
     build = UnscentedKalmanFilter if kind == "ukf" else ExtendedKalmanFilter
     fast = build(Q=1e-4, R=_covariance(rng, 0.05))
-    general = build(model=_user_pose_model(), Q=fast.Q, R=fast.R)
+    general = build(model=user_pose_model(), Q=fast.Q, R=fast.R)
     assert fast._pose and not general._pose
     (y_fast, S_fast), (y_gen, S_gen) = fast.innovation(x, P, z), general.innovation(x, P, z)
     assert np.array_equal(np.isnan(y_fast), np.isnan(z)) and np.array_equal(np.isnan(y_gen), np.isnan(z))

@@ -10,30 +10,14 @@ import biotrack
 from biotrack.analysis.metrics import METRICS
 from biotrack.estimation import (
     ExtendedKalmanFilter,
-    StateSpaceModel,
     UnscentedKalmanFilter,
 )
-from biotrack.estimation.models import pose_measurement_jacobian
-from biotrack.geometry import POSE_ANGLES
-from biotrack.robot import unicycle_jacobian, unicycle_model
 from biotrack.sim import cycle
+from conftest import user_pose_model
 
 NO_GATE = np.full(4, np.inf)
 
 
-
-
-def _user_pose_model():
-    """The thesis's model given as a user would: own Python functions, so the general kernels run."""
-
-    def f(x, u, dt, params):
-        return unicycle_model(x, u, dt, params)
-
-    def h(x, params):
-        return x.copy()
-
-    return StateSpaceModel(f=f, h=h, F=unicycle_jacobian, H=pose_measurement_jacobian, n=3, m=3, nu=2,
-                           state_angles=POSE_ANGLES, meas_angles=POSE_ANGLES)
 
 
 @pytest.mark.parametrize(("name", "filter_type"), [("circle-noise", "ukf"), ("line-noise", "ekf")])
@@ -42,7 +26,7 @@ def test_the_compiled_loop_equals_the_general_kernels_step_by_step(name, filter_
     sc = biotrack.load_scenario(name, {"T": 3.0, "filter.type": filter_type})
     r = biotrack.simulate(sc, runs=3, seed=2)
     kind = UnscentedKalmanFilter if filter_type == "ukf" else ExtendedKalmanFilter
-    general = kind(model=_user_pose_model(), Q=sc.noise.Q_matrix, R=sc.noise.R_matrix)
+    general = kind(model=user_pose_model(), Q=sc.noise.Q_matrix, R=sc.noise.R_matrix)
     assert not general._pose and not cycle.compiled_path(sc.controller.build(), general, sc.plant)
     x, P = r.estimate[:, 0], r.covariance[:, 0]
     for k in range(sc.steps):
