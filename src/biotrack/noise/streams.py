@@ -2,14 +2,12 @@
 
 Covariances are *variances* (the thesis's convention: Q = 1e-6 means a standard deviation of 1e-3).
 Run ``i`` of a simulation seeded with ``seed`` draws from ``SeedSequence(seed, spawn_key=(i,))``, the
-i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or in any batch: its
-Gaussian noise from the counter-based stream that child keys (``noise.philox``), its other draws
-from the generators of ``run_generator``.
+i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or in any batch.
 """
 
 import numpy as np
 
-from .philox import normal_rows
+from .pcg64 import standard_normals
 
 
 def covariance_sqrt(C):
@@ -24,9 +22,9 @@ def covariance_sqrt(C):
 def run_generator(seed, run, stream=0):
     """The random generator of run ``run`` for a simulation seeded with ``seed``.
 
-    Streams 1, 2, ... (``spawn_key=(run, stream)``) are the run's independent draws for disturbances
-    (``sim.cycle``: 1-3) and sensor faults (``faults.py``: 4); the Gaussian noise is the counter-based
-    stream keyed by stream 0's ``SeedSequence(seed, spawn_key=(run,))`` (``noise.philox``).
+    Stream 0 (``SeedSequence(seed, spawn_key=(run,))``) draws the Gaussian noise; streams 1, 2, ...
+    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``sim.cycle``: 1-3)
+    and sensor faults (``faults.py``: 4).
     """
     key = (run,) if stream == 0 else (run, stream)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
@@ -48,9 +46,8 @@ def filter_generator(seed, run, step):
 def standard_draws(seed, runs, steps, width=6):
     """Standard normal draws of shape (len(runs), steps + 1, width), one generator per run.
 
-    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling, as the
-    closed loop draws them (``noise.philox``); ``width`` takes the first of them.
+    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling. The
+    numbers are stream 0's (``run_generator``), drawn by the compiled generator of ``biotrack.rng``.
     """
-    if not 1 <= width <= 6:
-        raise ValueError(f"width must be 1 to 6 (a row holds six draws), got {width!r}")
-    return normal_rows(seed, np.asarray(runs), steps + 1)[:, :, :width]
+    runs = np.asarray(runs)
+    return standard_normals(seed, runs, (steps + 1) * width).reshape(runs.size, steps + 1, width)
