@@ -2,9 +2,10 @@
 
 The compiled loop runs many lanes (robots) through the same formulas. A call to libm's ``sin`` per lane
 stops LLVM's loop vectoriser, and numba has no vector maths library to call instead; these functions are
-written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``sqrt``, ``fabs``,
-``rint``, ``floor``, ``copysign``), so once inlined into a loop over lanes (``jit_inline``) the whole
-loop body vectorises into packed instructions. Each takes and returns float64 scalars.
+written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``fabs``, ``rint``,
+``floor``, ``copysign``; not ``math.sqrt`` or ``np.sqrt``, which numba lowers to a call of libm's), so
+once inlined into a loop over lanes (``jit_inline``) the whole loop body vectorises into packed
+instructions. Each takes and returns float64 scalars.
 
 Algorithms (every branch of the originals computed, then chosen by selects):
 
