@@ -153,28 +153,6 @@ def _quadrant(fn):
 
 
 @jit_inline
-def sin(x):
-    """sin(x), float64 -> float64 (1 ulp for |x| <= 1.6e6)."""
-    fn, y0, y1 = _reduce(x)
-    odd, neg = _quadrant(fn)
-    ks = _kernel_sin(y0, y1)
-    kc = _kernel_cos(y0, y1)
-    v = kc if odd != 0.0 else ks
-    return -v if neg != 0.0 else v
-
-
-@jit_inline
-def cos(x):
-    """cos(x), float64 -> float64 (1 ulp for |x| <= 1.6e6)."""
-    fn, y0, y1 = _reduce(x)
-    odd, neg = _quadrant(fn)
-    ks = _kernel_sin(y0, y1)
-    kc = _kernel_cos(y0, y1)
-    v = ks if odd != 0.0 else kc
-    return -v if odd != neg else v
-
-
-@jit_inline
 def sincos(x):
     """(sin(x), cos(x)) from one reduction, float64 -> (float64, float64)."""
     fn, y0, y1 = _reduce(x)
@@ -184,6 +162,18 @@ def sincos(x):
     s = kc if odd != 0.0 else ks
     c = ks if odd != 0.0 else kc
     return (-s if neg != 0.0 else s), (-c if odd != neg else c)
+
+
+@jit_inline
+def sin(x):
+    """sin(x), float64 -> float64 (1 ulp for |x| <= 1.6e6): ``sincos``'s first."""
+    return sincos(x)[0]
+
+
+@jit_inline
+def cos(x):
+    """cos(x), float64 -> float64 (1 ulp for |x| <= 1.6e6): ``sincos``'s second."""
+    return sincos(x)[1]
 
 
 # ---- atan, atan2 ----------------------------------------------------------------------------------------
