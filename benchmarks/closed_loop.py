@@ -1,25 +1,32 @@
 """Speed of the thesis's closed loop (bioinspired control, Euler unicycle, process and measurement noise,
-UKF, metrics) in biotrack against the same loop written with filterpy, with JAX and with plain numpy.
+UKF, metrics) in biotrack against the same loop written with JAX, with plain numpy and with filterpy,
+and against biotrack's previous loop (``--baseline``), on one core and on two.
 
-    pip install -e '.[bench]' && python benchmarks/closed_loop.py [--runs 10000] [--repeats 5]
+    pip install -e '.[bench]' && python benchmarks/closed_loop.py [--runs 20000] [--repeats 5] [--baseline SRC]
 
 Each peer runs the same scenario (``circle-noise``: 1000 steps of 10 ms, Q = 1e-6, R = 1e-4, Julier
 points with kappa = 1) and is timed end to end, noise drawing included, after a warm-up call (so
-compile time is left out); the table gives the median of the repeats. The slow peers run fewer
-runs (stated in the table) and are scaled per robot-step; every loop is linear in runs x steps.
-A second table gives biotrack's cost per robot-step over runs, steps and threads (flat when the time
-is linear in runs x steps; the thread rows show what the second core adds). Also timed: one control
-cycle (UKF predict + update + controller) of biotrack's online ``Tracker`` against the same cycle
-written with filterpy.
+compile time is left out); the table gives the median of the repeats. Each cell is measured in a
+process of its own, pinned to one core or given two (biotrack's threads, XLA's, numpy's BLAS follow
+the cores a process may use). ``--baseline SRC`` is the ``src`` folder of another biotrack checkout
+(``git worktree add ../before v0.x``: the scalar loop, one run per thread), measured the same way in
+the same run. The slow peers run fewer runs (stated in the table) and are scaled per robot-step;
+every loop is linear in runs x steps. A second table gives biotrack's cost per robot-step over runs,
+steps and threads (flat when the time is linear in runs x steps). Also timed: one control cycle (UKF
+predict + update + controller) of biotrack's online ``Tracker`` against the same cycle written with
+filterpy.
 """
 
 import argparse
+import json
 import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -312,29 +319,66 @@ def bench_jax(runs, repeats):
 # ---- the table ------------------------------------------------------------------------------------
 
 
+PEERS = {
+    "biotrack": "biotrack (loop in SIMD lanes)",
+    "before": "biotrack before (--baseline)",
+    "jax": "JAX (lax.scan + vmap, float64, jit)",
+    "numpy": "plain numpy (vectorised over runs)",
+    "filterpy": "filterpy UKF, one robot at a time",
+}
+
+
+def _cell(peer, runs, repeats):
+    """Seconds per robot-step of one peer, in this process (its cores already set by the caller)."""
+    if peer in ("biotrack", "before"):
+        return bench_biotrack(runs, repeats)
+    return {"jax": bench_jax, "numpy": bench_numpy, "filterpy": bench_filterpy}[peer](runs, repeats)
+
+
+def _measure_apart(peer, runs, repeats, cores, src=None):
+    """``_cell`` in a fresh process on the first ``cores`` cores this one may use (``src``: another biotrack)."""
+    env = dict(os.environ)
+    if src:
+        env["PYTHONPATH"] = str(Path(src).resolve())
+    cpus = sorted(os.sched_getaffinity(0))[:cores] if hasattr(os, "sched_getaffinity") else None
+    code = ("import os, sys, json; sys.path.insert(0, {here!r}); "
+            "cpus = {cpus!r}; cpus and os.sched_setaffinity(0, cpus); "
+            "import closed_loop; print(json.dumps(closed_loop._cell({peer!r}, {runs}, {repeats})))")
+    code = code.format(here=str(Path(__file__).parent), cpus=cpus, peer=peer, runs=runs, repeats=repeats)
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{peer} on {cores} core(s) failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=int, default=10_000, help="runs for biotrack and JAX (default 10000)")
+    ap.add_argument("--runs", type=int, default=20_000, help="runs for biotrack (default 20000)")
+    ap.add_argument("--jax-runs", type=int, default=2000)
     ap.add_argument("--numpy-runs", type=int, default=1000)
     ap.add_argument("--filterpy-runs", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--baseline", help="the src folder of another biotrack checkout (the previous loop), measured beside this one")
     ap.add_argument("--no-scaling", action="store_true", help="leave out the table of biotrack over runs, steps and threads")
     args = ap.parse_args(argv)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    both = min(2, cpus)
     print(f"{cpus}-core {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
-          f"{SCENARIO}: 1000 steps a run; median of {args.repeats} repeats")
-    rows = [
-        ("biotrack (compiled loop, all cores)", args.runs, bench_biotrack(args.runs, args.repeats)),
-        ("biotrack, one thread", args.runs // 4, bench_biotrack(args.runs // 4, args.repeats, threads=1)),
-        ("JAX (lax.scan + vmap, float64, jit)", args.runs, bench_jax(args.runs, args.repeats)),
-        ("plain numpy (vectorised over runs)", args.numpy_runs, bench_numpy(args.numpy_runs, max(1, args.repeats // 2))),
-        ("filterpy UKF, one robot at a time", args.filterpy_runs, bench_filterpy(args.filterpy_runs, max(1, args.repeats // 2))),
-    ]
-    best = rows[0][2]
-    print(f"\n{'closed loop':40s} {'runs':>6s} {'robot-steps/s':>14s} {'µs/robot-step':>14s} {'biotrack is':>12s}")
-    for name, runs, per_step in rows:
-        print(f"{name:40s} {runs:6d} {1 / per_step:14.3g} {per_step * 1e6:14.3g} {per_step / best:11.3g}x")
-    print(f"second core: {rows[1][2] / best:.2f}x one thread's throughput")
+          f"{SCENARIO}: 1000 steps a run; median of {args.repeats} repeats, each cell a process of its own")
+    plan = [("biotrack", args.runs, None), ("before", args.runs // 4, args.baseline), ("jax", args.jax_runs, None),
+            ("numpy", args.numpy_runs, None), ("filterpy", args.filterpy_runs, None)]
+    rows = []
+    for peer, runs, src in plan:
+        if peer == "before" and not src:
+            continue
+        reps = args.repeats if peer in ("biotrack", "before", "jax") else max(1, args.repeats // 2)
+        rows.append((peer, runs, [_measure_apart(peer, runs, reps, cores, src) for cores in (1, both)]))
+    ours = rows[0][2]
+    print(f"\n{'closed loop':38s} {'runs':>6s} {'1 core: steps/s':>16s} {f'{both} cores: steps/s':>17s} {'biotrack is (1 / ' + str(both) + ')':>22s}")
+    for peer, runs, (one, two) in rows:
+        ratio = f"{one / ours[0]:.3g}x / {two / ours[1]:.3g}x"
+        print(f"{PEERS[peer]:38s} {runs:6d} {1 / one:16.3g} {1 / two:17.3g} {ratio:>22s}")
+    print(f"second core: {ours[0] / ours[1]:.2f}x one core's throughput")
     if not args.no_scaling:
         print(f"\n{'biotrack scaling: threads':26s} {'runs':>6s} {'steps':>6s} {'µs/robot-step':>14s}")
         for threads, runs, steps, per_step in scaling(args.runs, max(1, args.repeats // 2)):

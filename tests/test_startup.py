@@ -97,8 +97,9 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
 
     geometry = tmp_path / "src" / "biotrack" / "geometry.py"
     text = geometry.read_text()
-    assert text.count("    if -math.pi < a <= math.pi:\n") == 1
-    geometry.write_text(text.replace("    if -math.pi < a <= math.pi:\n", "    if True:  # no wrapping\n"))
+    line = "    return vmath.select((-math.pi < a) & (a <= math.pi), a, r)\n"
+    assert text.count(line) == 1
+    geometry.write_text(text.replace(line, "    return a  # no wrapping\n"))
     third = _child(code, **env)
     assert third["value"] == 4.0 and third["hits"] == 0
     assert len(list((tmp_path / "cache").glob("kernels-*"))) == 2  # one folder per state of the sources

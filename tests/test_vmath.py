@@ -291,12 +291,12 @@ LIBM = re.compile(r"\$(?:sin|cos|sincos|atan|atan2|log|exp)\b")  # a libm functi
 
 
 def _lanes_asm(f, nargs):
-    """The assembly of a 16-lane loop applying f."""
+    """The assembly of a loop over lanes applying f (16 lanes as it runs; a run-time count, as the compiled loop's)."""
     if nargs == 1:
 
         @numba.njit(error_model="numpy")
         def lanes(a, out):
-            for j in range(16):
+            for j in range(a.size):
                 out[j] = f(a[j])
 
         lanes(np.linspace(0.1, 3.0, 16), np.empty(16))
@@ -304,7 +304,7 @@ def _lanes_asm(f, nargs):
 
         @numba.njit(error_model="numpy")
         def lanes(a, b, out):
-            for j in range(16):
+            for j in range(a.size):
                 out[j] = f(a[j], b[j])
 
         lanes(np.linspace(0.1, 3.0, 16), np.linspace(-3.0, 3.0, 16), np.empty(16))
@@ -312,7 +312,7 @@ def _lanes_asm(f, nargs):
 
         @numba.njit(error_model="numpy")
         def lanes(a, out, out2):
-            for j in range(16):
+            for j in range(a.size):
                 out[j], out2[j] = f(a[j])
 
         lanes(np.linspace(0.1, 3.0, 16), np.empty(16), np.empty(16))

@@ -127,10 +127,14 @@ then have no hidden exception paths, which lets numba drop the reference countin
 passed into a per-step kernel (atomic operations that would otherwise dominate a compiled step).
 """
 
-jit_inline = numba.njit(cache=True, error_model="numpy", inline="always")
-"""``jit`` for the per-step kernels of the compiled loop: inlined into each caller as it is compiled, so
-that a step of the loop is one function that LLVM optimises whole (no calls, tuples kept in registers,
-common terms computed once). Each caller compiles it anew, so it is kept for kernels called a few times.
+jit_inline = numba.njit(cache=True, error_model="numpy", forceinline=True)
+"""``jit`` for the per-step kernels of the compiled loop: inlined into each caller, so that a step of
+the loop is one function that LLVM optimises whole (no calls, tuples kept in registers, common terms
+computed once, a loop over lanes vectorised).
+
+The inlining is LLVM's (the function is marked ``alwaysinline``), not numba's: the kernel compiles
+once per signature and each caller links it. (numba's own ``inline="always"`` compiles the callee
+anew at every call site, which made the compiled loop take minutes to compile.)
 """
 
 

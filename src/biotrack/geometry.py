@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from ._jit import jit
+from . import vmath
+from ._jit import jit, jit_inline
 
 TWO_PI = 2.0 * math.pi
 
@@ -17,18 +18,15 @@ POSE_ANGLES = np.array([False, False, True])
 """Angle mask of a pose (x, y, theta)."""
 
 
-@jit
+@jit_inline
 def wrap_scalar(a):
-    """One angle wrapped into (-pi, pi]; an angle already there is returned as it is."""
-    if -math.pi < a <= math.pi:
-        return a
-    # whole turns off without a division by fmod (compiled code may evaluate it before the test above)
+    """One angle wrapped into (-pi, pi]; an angle already there is returned as it is.
+
+    Whole turns come off without fmod's division; every case is computed and one chosen (selects, no
+    branch), so that a loop over lanes vectorises with it."""
     r = a - TWO_PI * np.floor((a + math.pi) / TWO_PI)  # in [-pi, pi) but for rounding
-    if r <= -math.pi:
-        r += TWO_PI
-    elif r > math.pi:
-        r -= TWO_PI
-    return r
+    r = vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
+    return vmath.select((-math.pi < a) & (a <= math.pi), a, r)
 
 
 @jit

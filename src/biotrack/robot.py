@@ -3,32 +3,34 @@
 Poses are ``(x, y, theta)``; batch functions take arrays of shape ``(..., 3)``.
 """
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import jit
+from . import vmath
+from ._jit import jit, jit_inline
 from .geometry import wrap_scalar
 
 
-@jit
+@jit_inline
 def unicycle_step(x, y, theta, v, w, dt, exact_arc):
     """One step of x' = v cos(theta), y' = v sin(theta), theta' = w (2.50).
 
     Forward Euler (the thesis) or, with ``exact_arc``, the exact integral for (v, w) held over dt.
-    Returns the new pose as a tuple; the heading is wrapped.
+    Returns the new pose as a tuple; the heading is wrapped. Both are computed and one chosen (no
+    branch, so that a loop over lanes vectorises with it).
     """
-    if not (exact_arc and abs(w * dt) > 1e-9):
-        return euler_step(x, y, theta, math.cos(theta), math.sin(theta), v, w, dt)
+    s, c = vmath.sincos(theta)
+    euler = euler_step(x, y, theta, c, s, v, w, dt)
+    arc = exact_arc and abs(w * dt) > 1e-9
     r = v / w
     theta_new = theta + w * dt
-    x_new = x + r * (math.sin(theta_new) - math.sin(theta))
-    y_new = y - r * (math.cos(theta_new) - math.cos(theta))
-    return x_new, y_new, wrap_scalar(theta_new)
+    s_new, c_new = vmath.sincos(theta_new)
+    return (vmath.select(arc, x + r * (s_new - s), euler[0]), vmath.select(arc, y - r * (c_new - c), euler[1]),
+            vmath.select(arc, wrap_scalar(theta_new), euler[2]))
 
 
-@jit
+@jit_inline
 def euler_step(x, y, theta, cos_theta, sin_theta, v, w, dt):
     """The forward Euler step of (2.50) given cos and sin of the heading (callers may have them already)."""
     return x + v * dt * cos_theta, y + v * dt * sin_theta, wrap_scalar(theta + w * dt)
@@ -45,16 +47,15 @@ def unicycle_model(p, u, dt, params):
 def unicycle_jacobian(p, u, dt, params):
     """d f / d x of the Euler unicycle, for the EKF (2.27)."""
     F = np.eye(3)
-    F[0, 2] = -u[0] * dt * math.sin(p[2])
-    F[1, 2] = u[0] * dt * math.cos(p[2])
+    F[0, 2] = -u[0] * dt * vmath.sin(p[2])
+    F[1, 2] = u[0] * dt * vmath.cos(p[2])
     return F
 
 
-@jit
+@jit_inline
 def body_error(x_d, y_d, theta_d, x, y, theta):
     """Tracking error in the robot's body frame (2.55): (e_X, e_Y, e_theta), e_theta wrapped."""
-    c = math.cos(theta)
-    s = math.sin(theta)
+    s, c = vmath.sincos(theta)
     dx = x_d - x
     dy = y_d - y
     return c * dx + s * dy, -s * dx + c * dy, wrap_scalar(theta_d - theta)

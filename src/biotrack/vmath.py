@@ -1,11 +1,13 @@
-"""Scalar float64 maths that LLVM can vectorise: sin, cos, sincos, atan, atan2, log and exp.
+"""Scalar float64 maths that LLVM can vectorise: sqrt, sin, cos, sincos, atan, atan2, log and exp.
 
 The compiled loop runs many lanes (robots) through the same formulas. A call to libm's ``sin`` per lane
 stops LLVM's loop vectoriser, and numba has no vector maths library to call instead; these functions are
-written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``fabs``, ``rint``,
-``floor``, ``copysign``; not ``math.sqrt`` or ``np.sqrt``, which numba lowers to a call of libm's), so
-once inlined into a loop over lanes (``jit_inline``) the whole loop body vectorises into packed
-instructions. Each takes and returns float64 scalars.
+written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``sqrt``, ``fabs``,
+``rint``, ``floor``, ``copysign``; numba's own ``math.sqrt`` and ``np.sqrt`` call libm's), so once
+inlined into a loop over lanes the whole loop body vectorises into packed instructions. Each takes and
+returns float64 scalars. numba compiles each once (``jit_inline``) and LLVM inlines it where it is
+called; a loop over lanes then needs a trip count known only as it runs (a constant one is unrolled
+before the inlining, and the unrolled calls are not vectorised).
 
 Algorithms (every branch of the originals computed, then chosen by selects):
 
@@ -69,6 +71,40 @@ def _from_bits(typingctx, b):
         return builder.bitcast(args[0], ir.DoubleType())
 
     return types.float64(types.int64), codegen
+
+
+@intrinsic
+def select(typingctx, condition, a, b):
+    """a where ``condition`` else b, as one LLVM ``select``: no branch, whatever numba would make of ``a if
+    condition else b`` (a branch LLVM may leave in the loop, where it stops the vectoriser)."""
+    t = typingctx.unify_pairs(a, b) if isinstance(condition, types.Boolean) else None
+    if not isinstance(t, (types.Float, types.Integer, types.Boolean)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        c, x, y = args
+        _, ta, tb = signature.args
+        return builder.select(c, context.cast(builder, x, ta, t), context.cast(builder, y, tb, t))
+
+    return t(condition, a, b), codegen
+
+
+@intrinsic
+def _sqrt(typingctx, x):
+    """LLVM's sqrt (correctly rounded; NaN below 0): numba's math.sqrt and np.sqrt call libm's, which does not vectorise."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.call(builder.module.declare_intrinsic("llvm.sqrt", [ir.DoubleType()]), args)
+
+    return types.float64(types.float64), codegen
+
+
+@jit_inline
+def sqrt(x):
+    """The square root, correctly rounded as math.sqrt's (NaN for x < 0), in a form that vectorises."""
+    return _sqrt(x)
 
 
 # 1.5 2^52: adding it to |v| < 2^51 leaves v's integer part in the low bits of the mantissa

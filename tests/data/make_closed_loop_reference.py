@@ -1,14 +1,26 @@
-"""Writes closed_loop_reference.npz: the closed loop's values as biotrack computed them before the
-compiled loop (a Python loop over steps calling batch kernels), for test_reference_values.py.
+"""Writes closed_loop_reference.npz: the closed loop's values through the object path (the controller
+and the filter as objects, a Python loop over steps calling their batch kernels), for
+test_reference_values.py, which holds the compiled loop (runs in SIMD lanes) to them.
 
-Run once on that code: python tests/data/make_closed_loop_reference.py tests/data/closed_loop_reference.npz
+    python tests/data/make_closed_loop_reference.py tests/data/closed_loop_reference.npz
+
+Made again when the noise's stream changed to the counter-based one (``noise.philox``); the first
+values came from the loop before it was compiled.
 """
+import dataclasses
 import json
 import sys
 
 import numpy as np
 
 import biotrack
+
+
+def _objects(component):
+    """The component as an instance of a subclass the compiled loop does not know: the objects run it."""
+    twin = type("Own" + type(component).__name__, (type(component),), {})
+    return twin(**{f.name: getattr(component, f.name) for f in dataclasses.fields(component)})
+
 
 VARIANTS = {f"{n}": (n, {}) for n in biotrack.shipped_scenarios()}
 VARIANTS.update({
@@ -24,7 +36,7 @@ out = {}
 meta = {}
 for key, (name, over) in VARIANTS.items():
     sc = biotrack.load_scenario(name, over)
-    r = biotrack.simulate(sc, runs=RUNS)
+    r = biotrack.simulate(sc, runs=RUNS, controller=_objects(sc.controller.build()), filter=_objects(sc.filter.build(sc.noise)))
     idx = np.arange(0, sc.steps + 1, EVERY)
     cidx = np.arange(0, sc.steps, EVERY)
     for f in ("true_pose", "measurement", "estimate", "covariance"):

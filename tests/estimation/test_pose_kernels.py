@@ -115,4 +115,4 @@ def test_the_gate_and_the_repair_in_the_pose_kernels():
     assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, np.inf)[2] == USED
     broken = (1e-4, 2e-4, 0.0, 1e-4, 0.0, 1e-4)  # not positive definite
     x_new, P_new, status = pose.pose_ukf_predict(x, broken, 1.0, 0.0, 0.01, R, tuple(Wm), tuple(Wc), scale)
-    assert status == REPAIRED and pose._positive_definite(P_new)
+    assert status == REPAIRED and pose.positive_definite(P_new)

@@ -121,3 +121,31 @@ def test_ctrl_c_ends_a_long_compiled_batch_within_seconds():
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "interrupted" in err and time.monotonic() - start < 5
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {},
+        {"filter.type": "ekf", "controller.type": "backstepping"},
+        {"faults.dropout_probability": 0.2},  # lanes missing a reading take the step again, lane by lane
+        {"filter.P0": [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.3]]},  # the UKF's sigma-point update, every lane at first
+    ],
+)
+def test_a_run_gives_the_same_bits_in_every_lane_of_every_block(overrides):
+    """Blocks of ``LANES`` runs step side by side; run i's numbers must not depend on its lane, its
+    block, the runs beside it or a block's last lanes (which repeat its last run), nor on the rare
+    lanes beside it that take their filter step again (``pose.fast_step``'s exact False)."""
+    from biotrack.sim.batch import LANES
+
+    sc = biotrack.load_scenario("circle-noise", {"T": 1.0, **overrides})
+    runs = np.arange(2 * LANES + 5)
+    batch = biotrack.simulate_metrics(sc, runs=runs, seed=4).per_run
+    shifted_runs = runs[::-1][: LANES + 3]  # the same runs in other lanes and blocks, fewer beside them
+    shifted = biotrack.simulate_metrics(sc, runs=shifted_runs, seed=4).per_run
+    for key in batch:
+        assert np.array_equal(shifted[key], batch[key][shifted_runs], equal_nan=True), key
+    for i in (0, 7, LANES - 1, LANES, 2 * LANES + 4):
+        alone = biotrack.simulate_metrics(sc, runs=[i], seed=4).per_run
+        for key in batch:
+            assert np.array_equal(alone[key], batch[key][[i]], equal_nan=True), key

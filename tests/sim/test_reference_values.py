@@ -1,7 +1,8 @@
 """Every shipped scenario (and the loop's other paths) gives the values stored from the pure-Python loop.
 
 ``data/closed_loop_reference.npz`` holds runs 0 and 3 of each scenario, every 10th step, and their
-metrics, as biotrack computed them before its loop was compiled (``data/make_closed_loop_reference.py``).
+metrics, as the object path computes them (the controller and filter as objects, stepped in Python:
+``data/make_closed_loop_reference.py``); the compiled loop, in SIMD lanes, must give them too.
 """
 
 import json

@@ -1,10 +1,10 @@
 """Conventional (Kanayama-type) backstepping control (3.1-3.2)."""
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
@@ -13,11 +13,12 @@ KIND = 0
 """The compiled cycle's code for this law; its parameters are (C1, C2, C3)."""
 
 
-@jit
+@jit_inline
 def backstepping_law(e_X, e_Y, e_theta, v_d, w_d, C1, C2, C3):
     """(3.1) v = C1 e_X + v_d cos e_theta; (3.2) w = w_d + C2 v_d e_Y + C3 v_d sin e_theta."""
-    v = C1 * e_X + v_d * math.cos(e_theta)
-    w = w_d + C2 * v_d * e_Y + C3 * v_d * math.sin(e_theta)
+    s, c = vmath.sincos(e_theta)
+    v = C1 * e_X + v_d * c
+    w = w_d + C2 * v_d * e_Y + C3 * v_d * s
     return v, w
 
 

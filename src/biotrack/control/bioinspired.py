@@ -13,7 +13,7 @@ KIND = 1
 """The compiled cycle's code for this law; its parameters are (C2, C3, A, B, D), its state v_s."""
 
 
-@jit
+@jit_inline
 def shunting_step(v_s, e_X, A, B, D, dt):
     """One Euler step (3.10) of the Grossberg shunting neuron (3.7) driven by e_X.
 
@@ -27,7 +27,7 @@ def shunting_step(v_s, e_X, A, B, D, dt):
     return min(max(v_new, -D), B)
 
 
-@jit
+@jit_inline
 def bioinspired_law(e_X, e_Y, e_theta, v_d, w_d, v_s, C2, C3, A, B, D, dt):
     """(3.5) v = v_s + v_d cos e_theta, (3.6) w as backstepping; v_s is updated first, then used.
 

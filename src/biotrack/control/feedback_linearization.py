@@ -17,11 +17,11 @@ body-frame error (2.55):
 The heading itself is not controlled: it follows as the zero dynamics (stable while moving forward).
 """
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
@@ -30,17 +30,16 @@ KIND = 3
 """The compiled cycle's code for this law; its parameters are (lookahead, point_gain)."""
 
 
-@jit
+@jit_inline
 def point_error(e_X, e_Y, e_theta, lookahead):
     """p_bd - p_b in the robot's body frame, from the body-frame error (2.55)."""
-    return e_X + lookahead * (math.cos(e_theta) - 1.0), e_Y + lookahead * math.sin(e_theta)
+    return e_X + lookahead * (vmath.cos(e_theta) - 1.0), e_Y + lookahead * vmath.sin(e_theta)
 
 
-@jit
+@jit_inline
 def feedback_linearization_law(e_X, e_Y, e_theta, v_d, w_d, lookahead, K):
     """(v, w) of the linearising law above, for the point ``lookahead`` = b ahead of the axle."""
-    c = math.cos(e_theta)
-    s = math.sin(e_theta)
+    s, c = vmath.sincos(e_theta)
     e_bX, e_bY = point_error(e_X, e_Y, e_theta, lookahead)
     v = v_d * c - lookahead * w_d * s + K * e_bX
     w = (v_d * s + lookahead * w_d * c + K * e_bY) / lookahead

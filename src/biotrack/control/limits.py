@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from .base import check_gains
 
 MAX_SPEED = 1e3
@@ -22,13 +22,13 @@ MAX_TURN_RATE = 1e4
 """rad/s: a commanded turn rate beyond it is absurd; the loop stops the robot instead."""
 
 
-@jit
+@jit_inline
 def sane_command(v, w):
     """True when (v, w) is finite and within ``MAX_SPEED`` and ``MAX_TURN_RATE``: a command a robot may execute."""
     return abs(v) <= MAX_SPEED and abs(w) <= MAX_TURN_RATE
 
 
-@jit
+@jit_inline
 def limit_command(u, u_prev, u_max, du_max, dt):
     """One command u moved at most du_max * dt from u_prev, then held to [-u_max, u_max] (inf: no limit)."""
     reach = du_max * dt

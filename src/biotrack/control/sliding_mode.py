@@ -20,11 +20,11 @@ rate (the thesis's objection to sliding mode), or the saturation s / phi clipped
 boundary layer of width phi, its classical cure: inside the layer the law is linear and smooth.
 """
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..specs import spec
 from .base import Controller, check_gains, check_nonnegative
@@ -35,27 +35,27 @@ KIND = 2
 SWITCHING = ("sign", "saturation")
 
 
-@jit
+@jit_inline
 def sliding_variables(e_X, e_Y, e_theta, c_Y):
     """The sliding variables (s_X, s_theta) = (e_X, e_theta + atan(c_Y e_Y))."""
-    return e_X, e_theta + math.atan(c_Y * e_Y)
+    return e_X, e_theta + vmath.atan(c_Y * e_Y)
 
 
-@jit
+@jit_inline
 def switching_term(s, boundary_layer):
     """sgn(s) (2.12, +1 at 0) when boundary_layer == 0, else sat(s / boundary_layer)."""
-    if boundary_layer <= 0.0:
-        return 1.0 if s >= 0.0 else -1.0
-    return min(max(s / boundary_layer, -1.0), 1.0)
+    saturated = min(max(s / boundary_layer, -1.0), 1.0)  # both computed, one chosen: no branch
+    return vmath.select(boundary_layer <= 0.0, vmath.select(s >= 0.0, 1.0, -1.0), saturated)
 
 
-@jit
+@jit_inline
 def sliding_mode_law(e_X, e_Y, e_theta, v_d, w_d, K_X, K_theta, eta_X, eta_theta, c_Y, boundary_layer):
     """(v, w) of the sliding-mode law above; boundary_layer = 0 is pure sign switching."""
     s_X, s_theta = sliding_variables(e_X, e_Y, e_theta, c_Y)
     slope = 1.0 + (c_Y * e_Y) ** 2
-    w = w_d + c_Y * v_d * math.sin(e_theta) / slope + K_theta * s_theta + eta_theta * switching_term(s_theta, boundary_layer)
-    v = v_d * math.cos(e_theta) + w * e_Y + K_X * s_X + eta_X * switching_term(s_X, boundary_layer)
+    sin_e, cos_e = vmath.sincos(e_theta)
+    w = w_d + c_Y * v_d * sin_e / slope + K_theta * s_theta + eta_theta * switching_term(s_theta, boundary_layer)
+    v = v_d * cos_e + w * e_Y + K_X * s_X + eta_X * switching_term(s_X, boundary_layer)
     return v, w
 
 

@@ -25,7 +25,9 @@ wrapping the points' headings would make the two differ.
 import math
 
 import numpy as np
+from numba import literal_unroll
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..geometry import wrap_scalar
 from ..robot import euler_step, unicycle_step
@@ -42,20 +44,23 @@ Q6, R6, WM, WC, SCALE, GATES, RAISE = 0, 6, 12, 19, 26, 27, 31
 gate for 0..3 finite components (4), and 1 when a repaired covariance must raise instead."""
 PARAMS_SIZE = 32
 
+_POINTS = (0, 1, 2, 3, 4, 5, 6)
+"""The sigma points' indices, unrolled by ``literal_unroll`` where a loop runs over them."""
+
 SHORTCUT_SPREAD = 1.0
 """Largest heading spread sqrt(scale P_thth) (rad) of the sigma points for the Kalman form of the update."""
 
 
-@jit
+@jit_inline
 def _cholesky(P, scale):
     """Lower Cholesky factor of scale * P as (l00, l10, l11, l20, l21, l22)."""
     p00, p01, p02, p11, p12, p22 = P
-    l00 = math.sqrt(scale * p00)
+    l00 = vmath.sqrt(scale * p00)
     l10 = scale * p01 / l00
     l20 = scale * p02 / l00
-    l11 = math.sqrt(scale * p11 - l10 * l10)
+    l11 = vmath.sqrt(scale * p11 - l10 * l10)
     l21 = (scale * p12 - l20 * l10) / l11
-    l22 = math.sqrt(scale * p22 - (l20 * l20 + l21 * l21))
+    l22 = vmath.sqrt(scale * p22 - (l20 * l20 + l21 * l21))
     return l00, l10, l11, l20, l21, l22
 
 
@@ -80,27 +85,25 @@ def _mean(Y, Wm):
     """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on the circle."""
     r0, r1, r2 = Y[0]
     s0 = s1 = s2 = 0.0
-    for i in range(1, 7):
+    for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
         s0 += Wm[i] * (Y[i][0] - r0)
         s1 += Wm[i] * (Y[i][1] - r1)
         s2 += Wm[i] * wrap_scalar(Y[i][2] - r2)
     return r0 + s0, r1 + s1, wrap_scalar(r2 + s2)
 
 
-@jit
-def _positive_definite(P):
-    """True when P is finite with positive pivots (LDL^T), i.e. when its Cholesky factor exists."""
+@jit_inline
+def positive_definite(P):
+    """True when P is finite with positive pivots (LDL^T), i.e. when its Cholesky factor exists.
+
+    Branch-free (the pivots of a P that fails early are computed and ignored), so a loop over lanes
+    vectorises with it."""
     p00, p01, p02, p11, p12, p22 = P
-    if not (math.isfinite(p00) and math.isfinite(p01) and math.isfinite(p02) and math.isfinite(p11) and math.isfinite(p12) and math.isfinite(p22)):
-        return False
-    if not p00 > 0.0:
-        return False
+    finite = (abs(p00) < math.inf) & (abs(p01) < math.inf) & (abs(p02) < math.inf) & (abs(p11) < math.inf) & (abs(p12) < math.inf) & (abs(p22) < math.inf)
     l10, l20 = p01 / p00, p02 / p00
     d1 = p11 - l10 * p01
-    if not d1 > 0.0:
-        return False
     e = p12 - l20 * p01
-    return p22 - l20 * p02 - (e / d1) * e > 0.0
+    return finite & (p00 > 0.0) & (d1 > 0.0) & (p22 - l20 * p02 - (e / d1) * e > 0.0)
 
 
 @jit
@@ -112,21 +115,21 @@ def _repaired(P):
     return (B[0, 0], B[0, 1], B[0, 2], B[1, 1], B[1, 2], B[2, 2])
 
 
-@jit
+@jit_inline
 def checked_covariance(P):
     """(P, 0) when P has a Cholesky factor, else the repaired P and REPAIRED (``health.covariance_health``)."""
-    if _positive_definite(P):
+    if positive_definite(P):
         return P, 0
     return _repaired(P), REPAIRED
 
 
-@jit
+@jit_inline
 def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
     """f at the points x + l and x - l (l a column of L) from cos and sin of the heading c, s.
 
     cos and sin of theta +- l2 come from the angle-sum identities, so the 7 points need 4 sincos.
     """
-    cl, sl = math.cos(l2), math.sin(l2)
+    sl, cl = vmath.sincos(l2)
     plus = euler_step(x[0] + l0, x[1] + l1, x[2] + l2, c * cl - s * sl, s * cl + c * sl, v, w, dt)
     minus = euler_step(x[0] - l0, x[1] - l1, x[2] - l2, c * cl + s * sl, s * cl - c * sl, v, w, dt)
     return plus, minus
@@ -134,21 +137,29 @@ def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
 
 @jit_inline
 def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
-    """UKF prediction (2.33-2.41) through the Euler unicycle; returns the new (x, P, status).
+    """UKF prediction (2.33-2.41) through the Euler unicycle; returns the new (x, P, status) (``_ukf_moved``, P checked)."""
+    m, P_new = _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale)
+    P_new, repaired = checked_covariance(P_new)
+    return m, P_new, repaired
+
+
+@jit_inline
+def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale):
+    """The UKF's predicted (x, P), P not yet checked.
 
     The sigma points x, x + L_k, x - L_k (L = chol(scale P), 2.33-2.37) each moved by f (2.39); the
     mean is their weighted (circular, for the heading) mean (2.40), the covariance Q plus the
     weighted outer products of the residuals (2.41).
     """
     l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
-    c, s = math.cos(x[2]), math.sin(x[2])
+    s, c = vmath.sincos(x[2])
     y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt)
     y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt)
     y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt)
     Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)
     m = _mean(Y, Wm)
     c00, c01, c02, c11, c12, c22 = Q
-    for i in range(7):
+    for i in literal_unroll(_POINTS):
         d0 = Y[i][0] - m[0]
         d1 = Y[i][1] - m[1]
         d2 = wrap_scalar(Y[i][2] - m[2])
@@ -158,31 +169,51 @@ def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
         c11 += Wc[i] * (d1 * d1)
         c12 += Wc[i] * (d1 * d2)
         c22 += Wc[i] * (d2 * d2)
-    P_new, repaired = checked_covariance((c00, c01, c02, c11, c12, c22))
-    return m, P_new, repaired
+    return m, (c00, c01, c02, c11, c12, c22)
 
 
 @jit_inline
 def pose_ekf_predict(x, P, v, w, dt, Q):
     """EKF prediction (2.24-2.27) through the Euler unicycle: x = f(x), P = F P F^T + Q; and the status."""
+    x_new, P_new = _ekf_moved(x, P, v, w, dt, Q)
+    P_new, repaired = checked_covariance(P_new)
+    return x_new, P_new, repaired
+
+
+@jit_inline
+def _ekf_moved(x, P, v, w, dt, Q):
+    """The EKF's predicted (x, P), P not yet checked."""
     p00, p01, p02, p11, p12, p22 = P
-    a = -v * dt * math.sin(x[2])  # F = [[1, 0, a], [0, 1, b], [0, 0, 1]] (unicycle_jacobian)
-    b = v * dt * math.cos(x[2])
+    s, c = vmath.sincos(x[2])
+    a = -v * dt * s  # F = [[1, 0, a], [0, 1, b], [0, 0, 1]] (unicycle_jacobian)
+    b = v * dt * c
     f0, f1, f2 = p00 + a * p02, p01 + a * p12, p02 + a * p22  # first row of F P
     g1, g2 = p11 + b * p12, p12 + b * p22  # second row of F P (from column 1)
-    P_new, repaired = checked_covariance((f0 + a * f2 + Q[0], f1 + b * f2 + Q[1], f2 + Q[2], g1 + b * g2 + Q[3], g2 + Q[4], p22 + Q[5]))
-    return unicycle_step(x[0], x[1], x[2], v, w, dt, False), P_new, repaired
+    P_new = (f0 + a * f2 + Q[0], f1 + b * f2 + Q[1], f2 + Q[2], g1 + b * g2 + Q[3], g2 + Q[4], p22 + Q[5])
+    return unicycle_step(x[0], x[1], x[2], v, w, dt, False), P_new
 
 
 @jit_inline
 def _correct(x, P, y, S, C, gate):
+    """``_corrected`` with the new P checked: (x, P, status), status USED (plus REPAIRED when P had to be
+    mended) or REJECTED (x and P as they were)."""
+    x_new, P_new, accepted = _corrected(x, P, y, S, C, gate)
+    if not accepted:
+        return x, P, REJECTED
+    P_new, repaired = checked_covariance(P_new)
+    return x_new, P_new, USED | repaired
+
+
+@jit_inline
+def _corrected(x, P, y, S, C, gate):
     """x + K y and P - K S K^T with the gain K = C S^-1 (2.21-2.23, 2.46-2.48); the heading wrapped.
 
     S is the innovation covariance (a symmetric positive definite 6-tuple), C the state-measurement
     cross-covariance as a row-major 9-tuple; K S K^T = K C^T, kept symmetric by averaging each
     off-diagonal entry with its mirror image. As ``kalman.gated_correct``: a normalised innovation
-    squared y^T S^-1 y above ``gate`` leaves x and P as they were (REJECTED); else the status is USED,
-    plus REPAIRED when the new P had to be mended.
+    squared y^T S^-1 y above ``gate`` (or NaN: an innovation that overflowed) is refused: then
+    ``accepted`` is False (the new x and P are computed all the same, with no branch, and ignored).
+    Returns (x, P not yet checked, accepted).
     """
     s00, s01, s02, s11, s12, s22 = S
     c00, c01, c02, c10, c11, c12, c20, c21, c22 = C
@@ -197,8 +228,6 @@ def _correct(x, P, y, S, C, gate):
     i11, i12, i22 = a11 * inv_det, a12 * inv_det, a22 * inv_det
     y0, y1, y2 = y
     nis = y0 * (i00 * y0 + i01 * y1 + i02 * y2) + y1 * (i01 * y0 + i11 * y1 + i12 * y2) + y2 * (i02 * y0 + i12 * y1 + i22 * y2)
-    if not nis <= gate:  # a NaN NIS (an innovation that overflowed) is refused too
-        return x, P, REJECTED
     k00 = c00 * i00 + c01 * i01 + c02 * i02
     k01 = c00 * i01 + c01 * i11 + c02 * i12
     k02 = c00 * i02 + c01 * i12 + c02 * i22
@@ -221,8 +250,7 @@ def _correct(x, P, y, S, C, gate):
     q01 = 0.5 * ((p01 - (k00 * c10 + k01 * c11 + k02 * c12)) + (p01 - (k10 * c00 + k11 * c01 + k12 * c02)))
     q02 = 0.5 * ((p02 - (k00 * c20 + k01 * c21 + k02 * c22)) + (p02 - (k20 * c00 + k21 * c01 + k22 * c02)))
     q12 = 0.5 * ((p12 - (k10 * c20 + k11 * c21 + k12 * c22)) + (p12 - (k20 * c10 + k21 * c11 + k22 * c12)))
-    P_new, repaired = checked_covariance((q00, q01, q02, q11, q12, q22))
-    return x_new, P_new, USED | repaired
+    return x_new, (q00, q01, q02, q11, q12, q22), nis <= gate
 
 
 @jit_inline
@@ -329,6 +357,32 @@ def update(kind, p, x, P, z):
     if kind == EKF:
         return pose_kalman_update(x, P, z, _six(p, R6), p[GATES + 3])
     return z, P, USED
+
+
+@jit_inline
+def fast_step(kind, p, x, P, v, w, dt, z):
+    """``predict`` then ``update`` with a whole measured pose z, in branch-free form, for a loop over lanes;
+    returns (x, P, status, exact). Where ``exact`` is False the step needs what this form leaves out (a
+    covariance to repair, the UKF's sigma-point form of the update, a pose not whole) and the caller
+    takes the step again by ``predict`` and ``correct``; elsewhere the numbers are theirs to the bit."""
+    if kind == NO_FILTER:
+        whole = (abs(z[0]) < math.inf) & (abs(z[1]) < math.inf) & (abs(z[2]) < math.inf)
+        return z, P, USED, whole
+    if kind == UKF:
+        x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE])
+        shortcut = p[SCALE] * P1[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD
+    else:
+        x1, P1 = _ekf_moved(x, P, v, w, dt, _six(p, Q6))
+        shortcut = True
+    whole = (abs(z[0]) < math.inf) & (abs(z[1]) < math.inf) & (abs(z[2]) < math.inf)
+    y, S, C = _kalman_innovation(x1, P1, z, _six(p, R6))
+    x2, P2, accepted = _corrected(x1, P1, y, S, C, p[GATES + 3])
+    exact = positive_definite(P1) & shortcut & whole & (positive_definite(P2) | (not accepted))
+    a = accepted
+    x = (vmath.select(a, x2[0], x1[0]), vmath.select(a, x2[1], x1[1]), vmath.select(a, x2[2], x1[2]))
+    P = (vmath.select(a, P2[0], P1[0]), vmath.select(a, P2[1], P1[1]), vmath.select(a, P2[2], P1[2]),
+         vmath.select(a, P2[3], P1[3]), vmath.select(a, P2[4], P1[4]), vmath.select(a, P2[5], P1[5]))
+    return x, P, USED if accepted else REJECTED, exact
 
 
 def filter_params(Q=None, R=None, weights=NO_WEIGHTS, gates=(np.inf,) * 4, raise_on_repair=False):

@@ -39,7 +39,7 @@ class Robots(NamedTuple):
     next_run: np.ndarray  # int64 (C,): the run id the next episode started from each counter takes
     run: np.ndarray  # int64 (N,): the run id of the robot's episode
     k: np.ndarray  # int64 (N,): the step the robot is at (0 .. steps)
-    plant: np.ndarray  # float64 (N, state size): the plant's state
+    plant: np.ndarray  # float64 (state size, N): the plant's state
     gens: np.ndarray  # uint64 (N, 6, 4): the run's generators (``cycle.put_gens``)
     held: np.ndarray  # float64 (N, 3): the reading a stuck sensor repeats
     lam: np.ndarray  # float64 (N, 3): the process noise of the next step (3.13)
@@ -59,7 +59,7 @@ def robots(n, words, state_size, counters):
     return Robots(
         np.zeros((n, words), dtype=np.uint64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
         np.zeros(counters, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
-        np.zeros((n, state_size)), np.zeros((n, 6, 4), dtype=np.uint64), np.zeros((n, 3)), np.zeros((n, 3)),
+        np.zeros((state_size, n)), np.zeros((n, 6, 4), dtype=np.uint64), np.zeros((n, 3)), np.zeros((n, 3)),
         np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6)), np.zeros(n), np.zeros((n, 2)),
         np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_),
     )
@@ -115,7 +115,7 @@ def _begin(R, j, L, W, P0):
     run = R.next_run[c]
     R.next_run[c] = run + 1
     R.run[j], R.k[j] = run, 0
-    p, _, x, lam, gens, held = cycle.world_start(W, R.words[j, : R.word_count[j]], run, R.plant[j])
+    p, _, x, lam, gens, held = cycle.world_start(W, cycle.variant(W), R.words[j, : R.word_count[j]], run, R.plant, j)
     P, repaired = P0, 0
     if L.filter_kind != pose.NO_FILTER:  # as sim.batch: the kernels take a healthy P
         P, repaired = pose.checked_covariance(P0)
@@ -159,7 +159,7 @@ def _advance(R, j, L, W, T, ref, v_d, w_d, a0, a1):
         law_state = law_new
     lam = (R.lam[j, 0], R.lam[j, 1], R.lam[j, 2])
     held = (R.held[j, 0], R.held[j, 1], R.held[j, 2])
-    p, z, _, lam, gens, held = cycle.world_step(W, k, (k + 1) * dt, R.plant[j], v, w, dt, lam, cycle.take_gens(R.gens, j), held)
+    p, z, _, lam, gens, held = cycle.world_step(W, cycle.variant(W), k, (k + 1) * dt, R.plant, j, v, w, dt, lam, cycle.take_gens(R.gens, j), held)
     P = (R.P[j, 0], R.P[j, 1], R.P[j, 2], R.P[j, 3], R.P[j, 4], R.P[j, 5])
     x, P, status = cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
     R.status[j] = status | R.repaired[j] | (STOPPED if stopped else 0)

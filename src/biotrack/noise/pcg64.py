@@ -104,9 +104,9 @@ def _step(g):
 
 
 @jit
-def run_state(words, run, stream=0):
-    """The generator PCG64(SeedSequence(seed, spawn_key=(run,))) for the seed's ``words``, or with a
-    ``stream`` > 0 that of spawn_key=(run, stream) (``noise.run_generator``: a run's other draws)."""
+def seed_state(words, run, stream=0):
+    """``SeedSequence(seed, spawn_key=(run,)).generate_state(4, uint64)`` for the seed's ``words``, or
+    with a ``stream`` > 0 that of spawn_key=(run, stream)."""
     n_seed = words.size
     run = _U(run)
     n_run = 2 if run >> _S32 else 1
@@ -140,6 +140,14 @@ def run_state(words, run, stream=0):
         h = (h * _MULT_B) & _M32
         data = (data * h) & _M32
         out[j // 2] |= (data ^ (data >> _XSHIFT)) << (_S32 if j % 2 else _ZERO)
+    return out
+
+
+@jit
+def run_state(words, run, stream=0):
+    """The generator PCG64(SeedSequence(seed, spawn_key=(run,))) for the seed's ``words``, or with a
+    ``stream`` > 0 that of spawn_key=(run, stream) (``noise.run_generator``: a run's other draws)."""
+    out = seed_state(words, run, stream)
     # PCG64 seeding (pcg_setseq_128_srandom_r): seed = out[0:2], sequence = out[2:4], high word first
     inc_hi = (out[2] << _ONE) | (out[3] >> _S63)
     inc_lo = (out[3] << _ONE) | _ONE

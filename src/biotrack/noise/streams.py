@@ -2,12 +2,14 @@
 
 Covariances are *variances* (the thesis's convention: Q = 1e-6 means a standard deviation of 1e-3).
 Run ``i`` of a simulation seeded with ``seed`` draws from ``SeedSequence(seed, spawn_key=(i,))``, the
-i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or in any batch.
+i-th child of ``SeedSequence(seed)``, so a run gives the same numbers alone or in any batch: its
+Gaussian noise from the counter-based stream that child keys (``noise.philox``), its other draws
+from the generators of ``run_generator``.
 """
 
 import numpy as np
 
-from .pcg64 import standard_normals
+from .philox import normal_rows
 
 
 def covariance_sqrt(C):
@@ -22,9 +24,9 @@ def covariance_sqrt(C):
 def run_generator(seed, run, stream=0):
     """The random generator of run ``run`` for a simulation seeded with ``seed``.
 
-    Stream 0 (``SeedSequence(seed, spawn_key=(run,))``) draws the Gaussian noise; streams 1, 2, ...
-    (``spawn_key=(run, stream)``) are the run's independent draws for disturbances (``sim.cycle``: 1-3)
-    and sensor faults (``faults.py``: 4).
+    Streams 1, 2, ... (``spawn_key=(run, stream)``) are the run's independent draws for disturbances
+    (``sim.cycle``: 1-3) and sensor faults (``faults.py``: 4); the Gaussian noise is the counter-based
+    stream keyed by stream 0's ``SeedSequence(seed, spawn_key=(run,))`` (``noise.philox``).
     """
     key = (run,) if stream == 0 else (run, stream)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
@@ -46,8 +48,9 @@ def filter_generator(seed, run, step):
 def standard_draws(seed, runs, steps, width=6):
     """Standard normal draws of shape (len(runs), steps + 1, width), one generator per run.
 
-    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling. The
-    numbers are stream 0's (``run_generator``), drawn by the compiled generator of ``biotrack.rng``.
+    Row k of a run holds [process noise lambda_k (3), measurement noise mu_k (3)] before scaling, as the
+    closed loop draws them (``noise.philox``); ``width`` takes the first of them.
     """
-    runs = np.asarray(runs)
-    return standard_normals(seed, runs, (steps + 1) * width).reshape(runs.size, steps + 1, width)
+    if not 1 <= width <= 6:
+        raise ValueError(f"width must be 1 to 6 (a row holds six draws), got {width!r}")
+    return normal_rows(seed, np.asarray(runs), steps + 1)[:, :, :width]

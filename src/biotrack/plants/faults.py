@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .._jit import jit, jit_inline
+from .._jit import jit
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import next_double, next_uint64, run_state, standard_normal
 from ..noise.streams import run_generator
@@ -152,7 +152,7 @@ def fault_streams(words, run, size):
     return g_outlier, g_size, g_dropout
 
 
-@jit_inline
+@jit
 def inject(q, t, z_clean, mu, streams, held):
     """A measurement after the first, at time t, from the pose and its noise mu, faulted as q says.
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit_inline
 from ..geometry import wrap_scalar
 from ..robot import DifferentialDrive, unicycle_step
@@ -121,30 +122,29 @@ def executed(p, v, w):
 
 @jit_inline
 def kicked(p, k, x, y, theta):
-    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it."""
-    if k + 1 == p[KICK_STEP]:
-        c, s = math.cos(theta), math.sin(theta)
-        forward, left, turn = p[KICK], p[KICK + 1], p[KICK + 2]
-        return x + (c * forward - s * left), y + (s * forward + c * left), wrap_scalar(theta + turn)
-    return x, y, theta
+    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it (computed at every step and
+    chosen: no branch, so that a loop over lanes vectorises with it)."""
+    s, c = vmath.sincos(theta)
+    forward, left, turn = p[KICK], p[KICK + 1], p[KICK + 2]
+    hit = k + 1 == p[KICK_STEP]
+    return (vmath.select(hit, x + (c * forward - s * left), x), vmath.select(hit, y + (s * forward + c * left), y),
+            vmath.select(hit, wrap_scalar(theta + turn), theta))
 
 
 @jit_inline
-def move(p, state, k, v_true, w_true, dt):
-    """The pose (in ``state``, updated in place) after step k at the body speeds executed: the unicycle
-    (2.50), then the kick if it falls on pose k + 1."""
-    x, y, theta = unicycle_step(state[0], state[1], state[2], v_true, w_true, dt, p[EXACT_ARC] != 0.0)
-    x, y, theta = kicked(p, k, x, y, theta)
-    state[0], state[1], state[2] = x, y, theta
-    return x, y, theta
+def move(p, pose, k, v_true, w_true, dt):
+    """The pose after step k from ``pose`` at the body speeds executed: the unicycle (2.50), then the kick
+    if it falls on pose k + 1."""
+    x, y, theta = unicycle_step(pose[0], pose[1], pose[2], v_true, w_true, dt, p[EXACT_ARC] != 0.0)
+    return kicked(p, k, x, y, theta)
 
 
 @jit_inline
-def kinematic_step(p, state, k, v, w, dt):
-    """Step k of the plant with parameters p from its state (the pose, updated in place) under the
-    command (v, w): the unicycle (2.50) on the executed speeds, then the kick if it falls on pose k + 1."""
+def kinematic_step(p, pose, k, v, w, dt):
+    """Step k of the plant with parameters p from its state, the pose, under the command (v, w): the
+    unicycle (2.50) on the executed speeds, then the kick if it falls on pose k + 1."""
     v_true, w_true = executed(p, v, w)
-    return move(p, state, k, v_true, w_true, dt)
+    return move(p, pose, k, v_true, w_true, dt)
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ class SimulatedRobot:
     def reset(self):
         """Back to the start pose, the noise and faults drawn afresh from the seed; returns z_0."""
         W = self._world
-        self._state, self._gens, self._held = np.empty((1, W.state_size)), np.empty((1, 6, 4), dtype=np.uint64), np.empty((1, 3))
+        self._state, self._gens, self._held = np.empty((W.state_size, 1)), np.empty((1, 6, 4), dtype=np.uint64), np.empty((1, 3))
         self._pose, self._meas, _, self._lam = cycle.world_starts(W, seed_words(self.seed), np.array([self.run], dtype=np.int64),
                                                                    self._state, self._gens, self._held)
         self._k = 0
@@ -101,6 +101,6 @@ class SimulatedRobot:
         self._pose, self._meas, _ = cycle.world_steps(self._world, k, (k + 1) * dt, self._state, np.array([float(v)]), np.array([float(w)]),
                                                       dt, self._lam, self._gens, self._held)
         physical = self._world.state_size > signals.FIRST
-        self._speeds = (float(self._state[0, signals.V]), float(self._state[0, signals.W])) if physical else self.executed(v, w)
+        self._speeds = (float(self._state[signals.V, 0]), float(self._state[signals.W, 0])) if physical else self.executed(v, w)
         self._k = k + 1
         return self.measurement

@@ -1,10 +1,12 @@
-"""The closed loop compiled whole: runs split over threads, every step inside numba.
+"""The closed loop compiled whole: blocks of runs stepped side by side in SIMD lanes, every step inside numba.
 
-A run is one call of ``_run``: the cycle of ``sim.cycle`` (command -> world_step -> estimate) step by
-step, the noise drawn from the run's own numpy-equal streams, the metrics accumulated as the run goes
-(``streaming``), and the histories written only when asked for. Runs are independent, so a run gives
-the same numbers alone, in any batch and on any number of threads. ``sim.simulate`` uses this loop
-whenever ``cycle.compiled_path`` says so.
+A batch is split into blocks of ``LANES`` runs; ``_block`` steps a block through the cycle of
+``sim.cycle`` (command -> world_step -> estimate), each half a loop over the block's lanes that LLVM
+vectorises, the Gaussian noise drawn in the loop from each run's counter-based stream
+(``noise.philox``), the metrics accumulated as the runs go (``streaming``), the histories written only
+when asked for. Blocks are shared out over threads. A run's numbers depend on nothing but its seed and
+id: it gives the same bits alone, in any lane of any block and on any number of threads.
+``sim.simulate`` uses this loop whenever ``cycle.compiled_path`` says so.
 """
 
 import os
@@ -14,7 +16,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .._jit import jit
+from .. import vmath
+from .._jit import jit, jit_inline
 from ..control.base import soft_start
 from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
@@ -25,13 +28,14 @@ from . import cycle, streaming
 
 
 class Loop(NamedTuple):
-    """The controller, limits and filter of a batch as the compiled loop takes them (their ``Spec``)."""
+    """The controller, limits and filter of a batch as the compiled loop takes them (their ``Spec``, the
+    parameters as tuples: ``_slots``)."""
 
     law_kind: int
-    law: np.ndarray
+    law: tuple
     filter_kind: int
-    filter: np.ndarray
-    bounds: np.ndarray  # v_max, w_max, dv_max, dw_max (inf: no limit)
+    filter: tuple
+    bounds: tuple  # v_max, w_max, dv_max, dw_max (inf: no limit)
     dt: float
     record: bool
 
@@ -44,69 +48,181 @@ def _soft_start_series(time, tau):
     return out
 
 
-@jit
+@jit_inline
 def _put(h, i, k, a):
     h[i, k, 0], h[i, k, 1], h[i, k, 2] = a
 
 
+LANES = 16
+"""Runs a block steps side by side, lane j the j-th: two 512-bit registers of doubles (8 lanes did not vectorise)."""
+
+
+@jit_inline
+def _get3(a, j):
+    return a[0, j], a[1, j], a[2, j]
+
+
+@jit_inline
+def _set3(a, j, t):
+    a[0, j], a[1, j], a[2, j] = t
+
+
+@jit_inline
+def _get6(a, j):
+    return a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j]
+
+
+@jit_inline
+def _set6(a, j, t):
+    a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j] = t
+
+
 @jit
-def _run(i, words, run, L, W, ref, v_d, w_d, ramp, P0, hist, state, acc, out):
-    """Run i of the batch (run id ``run``): step after step of ``cycle``, the histories written when recording."""
+def _start(W, V, words, run, states, j):
+    """``cycle.world_start``, once a run: compiled once, out of the loops over lanes."""
+    return cycle.world_start(W, V, words, run, states, j)
+
+
+@jit
+def _estimate(kind, p, x, P, v, w, dt, z):
+    """``cycle.estimate``, for the rare lane ``pose.fast_step`` leaves out: compiled once, out of line."""
+    return cycle.estimate(kind, p, x, P, v, w, dt, z)
+
+
+@jit_inline
+def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+    """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
+    block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
+
+    The kinds and the world's variant come as constants (``_kernel``), so a loop over lanes holds one law,
+    one filter and one plant and no branch LLVM cannot turn into selects: it runs in SIMD lanes. What the
+    lanes' form leaves out is taken lane by lane after it: a filter step ``pose.fast_step`` marks as not
+    exact is taken again by ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a
+    pose not whole). A block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``)
+    comes as an argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and
+    does not vectorise the unrolled copies.
+    """
     pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h = hist
+    B = LANES  # the arrays' rows: a constant length, so that LLVM knows rows apart
     physical = W.state_size > signals.FIRST
     dt = L.dt
     steps = v_d.size - 1
-    p, z, x, lam, gens, held = cycle.world_start(W, words, run, state)
-    P, status = P0, USED
-    repaired = 0
-    if L.filter_kind != pose.NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
-        P, repaired = pose.checked_covariance(P0)
-    law_state = v = w = 0.0
-    flags = 0
-    stopped = False
-    streaming.begin(acc)
-    for k in range(steps + 1):
-        streaming.add_pose(acc, p, z, x, (ref[k, 0], ref[k, 1]), status, k >= steps // 2)
-        if L.record:
-            _put(pose_h, i, k, p)
-            _put(meas_h, i, k, z)
-            pose.store(est_h[i], cov_h[i], k, x, P0 if k == 0 else P)
-            status_h[i, k] = status
-            if faults_h.shape[0]:
-                faults_h[i, k] = flags
-        if k == steps:
-            break
-        if not stopped:
-            ref_k = (ref[k, 0], ref[k, 1], ref[k, 2])
-            v_new, w_new, law_new = cycle.command(L.law_kind, L.law, ref_k, x, v_d[k], w_d[k], ramp[k], law_state, (v, w), L.bounds, dt, dt)
-            stopped = not sane_command(v_new, w_new)  # never executed: the robot stops and stays at rest
-            if not stopped:
-                v, w, law_state = v_new, w_new, law_new
-            else:
-                v = w = 0.0
-        streaming.add_command(acc, v, w, w_d[k], dt)
-        if L.record:
-            v_h[i, k], w_h[i, k] = v, w
-            if law_h.shape[0]:
-                law_h[i, k] = law_state
-        p, z, flags, lam, gens, held = cycle.world_step(W, k, (k + 1) * dt, state, v, w, dt, lam, gens, held)
-        if physical:
-            streaming.add_plant(acc, state)
+    p_, z_, x_, lam_, held_ = np.empty((3, B)), np.empty((3, B)), np.empty((3, B)), np.empty((3, B)), np.empty((3, B))
+    P_, x_before, P_before = np.empty((6, B)), np.empty((3, B)), np.empty((6, B))
+    law_s, v_, w_ = np.empty(B), np.empty(B), np.empty(B)
+    status_, extra_, flags_ = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+    stopped_, exact_ = np.empty(B, dtype=np.bool_), np.empty(B, dtype=np.bool_)
+    keys = np.empty((2, B), dtype=np.uint64)
+    gens = np.empty((B, 6, 4), dtype=np.uint64)  # a run's generators: the tails' and the faults' streams used
+    states = np.empty((W.state_size, B))
+    acc = np.empty((streaming.SLOTS, B))
+    draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
+    for base in range(lo, hi, lanes):
+        m = min(lanes, hi - base)
+        for j in range(lanes):
+            p, z, x, lam, g, held = _start(W, V, words, run_ids[base + min(j, m - 1)], states, j)
+            _set3(p_, j, p)
+            _set3(z_, j, z)
+            _set3(x_, j, x)
+            _set3(lam_, j, lam)
+            _set3(held_, j, held)
+            cycle.put_gens(gens, j, g)
+            keys[0, j], keys[1, j] = g[0][0], g[0][1]
+            P, repaired = P0, 0
+            if filter_kind != pose.NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
+                P, repaired = pose.checked_covariance(P0)
+            _set6(P_, j, P)
+            status_[j], extra_[j] = USED, repaired
+            law_s[j] = v_[j] = w_[j] = 0.0
+            stopped_[j] = False
+            streaming.begin(acc, j)
+        flags_[:] = 0
+        for k in range(steps + 1):
+            steady = k >= steps // 2
+            ref_xy = (ref[k, 0], ref[k, 1])
+            for j in range(lanes):
+                streaming.add_pose(acc, j, _get3(p_, j), _get3(z_, j), _get3(x_, j), ref_xy, status_[j], steady)
             if L.record:
-                signals_h[i, k, :] = state[signals.FIRST : signals.SIZE]
-        x, P, status = cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
-        status |= repaired | (STOPPED if stopped else 0)
-        repaired = 0
-    streaming.end(acc, p, (ref[steps, 0], ref[steps, 1]), dt, out, i)
+                for j in range(m):
+                    i = base + j
+                    _put(pose_h, i, k, _get3(p_, j))
+                    _put(meas_h, i, k, _get3(z_, j))
+                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), P0 if k == 0 else _get6(P_, j))
+                    status_h[i, k] = status_[j]
+                    if faults_h.shape[0]:
+                        faults_h[i, k] = flags_[j]
+            if k == steps:
+                break
+            ref_k = (ref[k, 0], ref[k, 1], ref[k, 2])
+            v_d_k, w_d_k, ramp_k = v_d[k], w_d[k], ramp[k]
+            t_next = (k + 1) * dt
+            for j in range(lanes):  # the controller's half and the world's
+                x = _get3(x_, j)
+                v_new, w_new, law_new = cycle.command(law_kind, L.law, ref_k, x, v_d_k, w_d_k, ramp_k, law_s[j], (v_[j], w_[j]), L.bounds, dt, dt)
+                stopped = stopped_[j] | (not sane_command(v_new, w_new))  # never executed: the robot stops and stays at rest
+                v = vmath.select(stopped, 0.0, v_new)
+                w = vmath.select(stopped, 0.0, w_new)
+                law_s[j] = vmath.select(stopped, law_s[j], law_new)
+                v_[j], w_[j], stopped_[j] = v, w, stopped
+                streaming.add_command(acc, j, v, w, w_d_k, dt)
+            for j in range(lanes):
+                v, w = v_[j], w_[j]
+                key = (keys[0, j], keys[1, j], keys[0, j], keys[1, j])
+                g = cycle.take_gens(gens, j) if draws_kept else (key, key, key, (key, key, key))
+                p, z, flags, lam, g, held = cycle.world_step(W, V, k, t_next, states, j, v, w, dt, _get3(lam_, j), g, _get3(held_, j))
+                if draws_kept:
+                    cycle.put_gens(gens, j, g)
+                _set3(p_, j, p)
+                _set3(z_, j, z)
+                _set3(lam_, j, lam)
+                _set3(held_, j, held)
+                flags_[j] = flags
+            if physical:
+                for j in range(m):
+                    streaming.add_plant(acc, j, states)
+                    if L.record:
+                        signals_h[base + j, k, :] = states[signals.FIRST : signals.SIZE, j]
+            if L.record:
+                for j in range(m):
+                    v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
+                    if law_h.shape[0]:
+                        law_h[base + j, k] = law_s[j]
+            for j in range(lanes):  # the filter's half
+                x, P = _get3(x_, j), _get6(P_, j)
+                _set3(x_before, j, x)
+                _set6(P_before, j, P)
+                x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], dt, _get3(z_, j))
+                _set3(x_, j, x)
+                _set6(P_, j, P)
+                extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+                status_[j] = status | extra_[j]
+            for j in range(lanes):  # the lanes the branch-free step left out
+                if not exact_[j]:
+                    x, P, status = _estimate(filter_kind, L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], dt, _get3(z_, j))
+                    _set3(x_, j, x)
+                    _set6(P_, j, P)
+                    status_[j] = status | extra_[j]
+            extra_[:] = 0
+        for j in range(m):
+            streaming.end(acc, j, _get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
 
 
-@numba.njit(nogil=True, cache=True, error_model="numpy")
-def _runs(lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
-    """Runs lo..hi-1 of the batch, without the GIL (threads take disjoint ranges)."""
-    acc = np.empty(streaming.SLOTS)
-    state = np.empty(W.state_size)
-    for i in range(lo, hi):
-        _run(i, words, run_ids[i], L, W, ref, v_d, w_d, ramp, P0, hist, state, acc, out)
+_KERNELS = {}
+
+
+def _kernel(law_kind, filter_kind, V):
+    """The compiled loop of one law, filter and world variant: ``_block`` with them as constants, compiled
+    (or loaded from the cache) on first use, so a process compiles only the loops it runs."""
+    key = (int(law_kind), int(filter_kind), tuple(V))
+    if key not in _KERNELS:
+        LAW, FILTER, (PLANT, TAILS, FAULTS) = key[0], key[1], (int(V[0]), bool(V[1]), bool(V[2]))
+
+        @numba.njit(nogil=True, cache=True, error_model="numpy")
+        def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+            _block(LAW, FILTER, (PLANT, TAILS, FAULTS), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
+
+        _KERNELS[key] = runs
+    return _KERNELS[key]
 
 
 def threads():
@@ -130,7 +246,7 @@ def _in_threads(n, work):
     if count == 1:
         work(0, n)
         return
-    piece = max(1, min(256, -(-n // (8 * count))))
+    piece = LANES * max(1, min(16, -(-n // (8 * count * LANES))))  # whole blocks of lanes but the last
     pool = ThreadPoolExecutor(count)
     try:
         for f in [pool.submit(work, lo, min(lo + piece, n)) for lo in range(0, n, piece)]:
@@ -157,6 +273,20 @@ def _histories(n, steps, record, law_state, faults, physical):
     )
 
 
+LAW_SLOTS, PLANT_SLOTS = 8, 24
+"""The most parameters a built-in law and a built-in plant have."""
+
+
+def _slots(params, size):
+    """A parameter vector as the loop takes it: a tuple (values, not memory a store in the loop might
+    alias, so LLVM keeps them in registers), padded with zeros to ``size`` so that every kind's branch
+    of a dispatch compiles against it."""
+    params = [float(p) for p in np.ravel(params)]
+    if len(params) > size:
+        raise ValueError(f"{len(params)} parameters where the compiled loop takes at most {size}")
+    return tuple(params + [0.0] * (size - len(params)))
+
+
 def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     """Run the compiled loop; returns (histories or None, per-run metrics (len(streaming.NAMES), runs)).
 
@@ -167,8 +297,10 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     n, steps, dt = run_ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     law, est = controller.spec, filt.spec
-    L = Loop(law.kind, law.params, est.kind, est.params, np.ascontiguousarray(sc.limits.bounds, dtype=float), float(dt), bool(record))
+    L = Loop(law.kind, _slots(law.params, LAW_SLOTS), est.kind, _slots(est.params, pose.PARAMS_SIZE), _slots(sc.limits.bounds, 4),
+             float(dt), bool(record))
     W = cycle.world(sc, plant)
+    W = cycle.World(W.plant_kind, _slots(W.plant, PLANT_SLOTS), _slots(W.noise, cycle.NOISE_SIZE), W.faults, W.state_size, W.measurements)
     hist = _histories(n, steps, record, "v_s" in controller.state_names, sc.faults.active, W.state_size > signals.FIRST)
     out = streaming.new_table(n)
     args = (
@@ -184,5 +316,6 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         hist,
         out,
     )
-    _in_threads(n, lambda lo, hi: _runs(lo, hi, *args))
+    runs = _kernel(L.law_kind, L.filter_kind, cycle.variant(W))
+    _in_threads(n, lambda lo, hi: runs(LANES, lo, hi, *args))
     return (hist if record else None), out

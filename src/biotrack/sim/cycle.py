@@ -8,10 +8,13 @@ It is written here in three compiled halves, each the one copy of what it does:
   ``control.compiled.law``) and the limits (``limit_command``);
 - ``world_start`` / ``world_step``: the true robot (the plant, by its kind, ``plants.compiled``) with
   its process noise lambda (3.13), and the sensor z = p + mu (3.14) with the sensor faults
-  (``plants.faults.inject``); the run's draws come from its own numpy-equal streams (``noise.pcg64``);
+  (``plants.faults.inject``); the run's Gaussian draws come from its counter-based stream
+  (``noise.philox``), its other draws from its own numpy-equal streams (``noise.pcg64``); ``variant``
+  says which of the world's branches a step takes (a compiled loop gives it as constants);
 - ``estimate``: the filter's predict with the command sent and its update with the measurement.
 
-The batch loop (``sim.batch``) runs command -> world_step -> estimate for each step of a run; the
+The batch loop (``sim.batch``) runs command -> world_step -> estimate for each step of a block of runs,
+in SIMD lanes (with ``estimate``'s branch-free form, ``_pose_kernels.fast_step``); the
 online tracker (``online``) runs estimate -> command for each measurement it is given. Components of
 the user's own run through the same order at the object level (``command_objects``,
 ``estimate_objects``), called by ``simulate``'s loop over steps and by ``Tracker``'s object path; the
@@ -26,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..control.base import condition_error
 from ..control.compiled import law
@@ -38,6 +42,7 @@ from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half
 from ..estimation.ukf import ukf_update
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, run_state, standard_normal
+from ..noise.philox import normal_row, run_key
 from ..noise.streams import covariance_sqrt
 from ..plants import compiled as plants
 from ..plants.faults import ACTIVE, STUCK_SOURCE, fault_streams, inject
@@ -63,6 +68,17 @@ class World(NamedTuple):
     faults: np.ndarray  # ``plants.faults`` slots
     state_size: int  # floats of plant state per run
     measurements: int  # z_0 .. z_steps: the count of each kind of fault draw a run makes
+
+
+V_PLANT, V_TAILS, V_FAULTS = 0, 1, 2
+"""Slots of a world's variant (``variant``): the plant's kind, and whether heavy tails and sensor faults are on."""
+
+
+@jit_inline
+def variant(W):
+    """What the world's step does, as a tuple (plant kind, tails on, faults on) the kernels branch on; a
+    compiled loop may give it as constants instead, so that a step compiles with its own branches alone."""
+    return (W.plant_kind, W.noise[PROCESS_DOF] > 0.0 or W.noise[MEASUREMENT_DOF] > 0.0, W.faults[ACTIVE] != 0.0)
 
 
 def world(sc, plant=None):
@@ -94,23 +110,18 @@ def _tail_scale(g, dof):
 
 
 @jit_inline
-def _draw(n, gens):
-    """One row of the run's draws: process noise lambda (3), then measurement noise mu (3), scaled by
-    the square roots of Q and R, each heavy-tailed when its degrees of freedom are given."""
-    g, g_process, g_measurement, faults = gens
-    d0, g = standard_normal(g)
-    d1, g = standard_normal(g)
-    d2, g = standard_normal(g)
-    e0, g = standard_normal(g)
-    e1, g = standard_normal(g)
-    e2, g = standard_normal(g)
-    if n[PROCESS_DOF] > 0.0:
+def _draw(n, V, gens, row):
+    """Row ``row`` of the run's draws (``noise.philox``): process noise lambda (3), then measurement noise
+    mu (3), scaled by the square roots of Q and R, each heavy-tailed when its degrees of freedom are given."""
+    key, g_process, g_measurement, faults = gens
+    d0, d1, d2, e0, e1, e2 = normal_row((key[0], key[1]), row)
+    if V[V_TAILS] and n[PROCESS_DOF] > 0.0:
         s, g_process = _tail_scale(g_process, n[PROCESS_DOF])
         d0, d1, d2 = d0 * s, d1 * s, d2 * s
-    if n[MEASUREMENT_DOF] > 0.0:
+    if V[V_TAILS] and n[MEASUREMENT_DOF] > 0.0:
         s, g_measurement = _tail_scale(g_measurement, n[MEASUREMENT_DOF])
         e0, e1, e2 = e0 * s, e1 * s, e2 * s
-    return _scaled(n, L_Q, d0, d1, d2), _scaled(n, L_R, e0, e1, e2), (g, g_process, g_measurement, faults)
+    return _scaled(n, L_Q, d0, d1, d2), _scaled(n, L_R, e0, e1, e2), (key, g_process, g_measurement, faults)
 
 
 @jit_inline
@@ -133,7 +144,7 @@ def start_pose(W, words, run):
 
 
 @jit_inline
-def first_reading(W, words, run, p):
+def first_reading(W, V, words, run, p):
     """The sensor's first reading z_0 of the pose p (no fault touches it: it starts the filter) and the
     filter's first estimate (z_0, off by ``estimate_offset``).
 
@@ -141,13 +152,14 @@ def first_reading(W, words, run, p):
     generators, ``held`` the reading a stuck sensor would repeat (z0 until a later one is due).
     """
     n = W.noise
-    g = run_state(words, run)
+    k0, k1 = run_key(words, run)
+    g = (k0, k1, k0, k1)  # the Gaussian stream's key (a generator's four words, as the tails' streams)
     g_process = run_state(words, run, PROCESS_TAIL_STREAM) if n[PROCESS_DOF] > 0.0 else g
     g_measurement = run_state(words, run, MEASUREMENT_TAIL_STREAM) if n[MEASUREMENT_DOF] > 0.0 else g
     faults = (g, g, g)
     if W.faults[ACTIVE] != 0.0:
         faults = fault_streams(words, run, W.measurements)
-    lam, mu, gens = _draw(n, (g, g_process, g_measurement, faults))
+    lam, mu, gens = _draw(n, V, (g, g_process, g_measurement, faults), 0)
     z = _add_noise(p, mu)
     if W.faults[ACTIVE] != 0.0:  # the faults' draws of measurement 0, which they leave alone
         _, _, faults = inject(W.faults, -math.inf, z, mu, gens[3], z)
@@ -159,21 +171,21 @@ def first_reading(W, words, run, p):
 
 
 @jit_inline
-def world_start(W, words, run, state):
-    """Run ``run``'s start: the plant's state at the start pose (written into ``state``) and its first
-    reading; returns (pose, z0, x0, lam, gens, held) (``first_reading``)."""
-    p = plants.start(W.plant_kind, W.plant, state, start_pose(W, words, run))
-    z, x0, lam, gens, held = first_reading(W, words, run, p)
+def world_start(W, V, words, run, states, j):
+    """Run ``run``'s start: the plant's state at the start pose (written into column j of ``states``) and its
+    first reading; returns (pose, z0, x0, lam, gens, held) (``first_reading``)."""
+    p = plants.start(V[V_PLANT], W.plant, states, j, start_pose(W, words, run))
+    z, x0, lam, gens, held = first_reading(W, V, words, run, p)
     return p, z, x0, lam, gens, held
 
 
 @jit_inline
-def sense(W, k, t_next, p, gens, held):
+def sense(W, V, k, t_next, p, gens, held):
     """The sensor's reading of pose p at step k + 1 (time t_next) with the run's next draws and the
     faults. Returns (z, fault flags, the next process noise lam, gens, held)."""
-    lam, mu, gens = _draw(W.noise, gens)
+    lam, mu, gens = _draw(W.noise, V, gens, k + 1)
     flags = 0
-    if W.faults[ACTIVE] == 0.0:
+    if not V[V_FAULTS]:
         z = _add_noise(p, mu)
     else:
         z, flags, faults = inject(W.faults, t_next, p, mu, gens[3], held)
@@ -184,12 +196,12 @@ def sense(W, k, t_next, p, gens, held):
 
 
 @jit_inline
-def world_step(W, k, t_next, state, v, w, dt, lam, gens, held):
+def world_step(W, V, k, t_next, states, j, v, w, dt, lam, gens, held):
     """Step k of the world: the plant moves under (v, w) and takes the process noise lam; the sensor
     reads the new pose (``sense``). Returns (pose, z, fault flags, the next lam, gens, held)."""
-    p = _add_noise(plants.step(W.plant_kind, W.plant, state, k, v, w, dt), lam)
-    state[0], state[1], state[2] = p  # the process noise moves the plant's pose (3.13)
-    z, flags, lam, gens, held = sense(W, k, t_next, p, gens, held)
+    p = _add_noise(plants.step(V[V_PLANT], W.plant, states, j, k, v, w, dt), lam)
+    states[0, j], states[1, j], states[2, j] = p  # the process noise moves the plant's pose (3.13)
+    z, flags, lam, gens, held = sense(W, V, k, t_next, p, gens, held)
     return p, z, flags, lam, gens, held
 
 
@@ -207,11 +219,10 @@ def command(law_kind, law_params, ref, x, v_d, w_d, ramp, law_state, u_prev, bou
     e_X, e_Y, e_theta = body_error(ref[0], ref[1], ref[2], x[0], x[1], x[2])
     e_X, e_Y, e_theta = condition_error(e_X, e_Y, e_theta)
     v, w, law_state = law(law_kind, law_params, e_X, e_Y, e_theta, v_d * ramp, w_d * ramp, law_state, dt)
-    if not (math.isfinite(v) and math.isfinite(w)):  # left as it is: the caller stops the robot
-        return v, w, law_state
-    v = limit_command(v, u_prev[0], bounds[0], bounds[2], elapsed)
-    w = limit_command(w, u_prev[1], bounds[1], bounds[3], elapsed)
-    return v, w, law_state
+    finite = (abs(v) < math.inf) & (abs(w) < math.inf)  # else left as it is: the caller stops the robot
+    v_limited = limit_command(v, u_prev[0], bounds[0], bounds[2], elapsed)
+    w_limited = limit_command(w, u_prev[1], bounds[1], bounds[3], elapsed)
+    return vmath.select(finite, v_limited, v), vmath.select(finite, w_limited, w), law_state
 
 
 # ---- the filter's half ------------------------------------------------------------------------
@@ -228,12 +239,12 @@ def _corrected_with_gaps(kind, p, x, P, z):
         return (xa[0], xa[1], xa[2]), P, updated
     p00, p01, p02, p11, p12, p22 = P
     Pa = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-    r00, r01, r02, r11, r12, r22 = p[pose.R6 : pose.R6 + 6]
+    r00, r01, r02, r11, r12, r22 = p[pose.R6], p[pose.R6 + 1], p[pose.R6 + 2], p[pose.R6 + 3], p[pose.R6 + 4], p[pose.R6 + 5]
     R = np.array([[r00, r01, r02], [r01, r11, r12], [r02, r12, r22]])
-    gates, params = p[pose.GATES : pose.GATES + 4].copy(), np.zeros(0)
+    gates, params = np.array([p[pose.GATES + i] for i in range(4)]), np.zeros(0)
     angles = np.array([False, False, True])  # the pose model's (``geometry.POSE_ANGLES``)
     if kind == pose.UKF:
-        Wm, Wc = p[pose.WM : pose.WM + 7].copy(), p[pose.WC : pose.WC + 7].copy()
+        Wm, Wc = np.array([p[pose.WM + i] for i in range(7)]), np.array([p[pose.WC + i] for i in range(7)])
         xa, Pa, updated = ukf_update(xa, Pa, za, None, params, R, Wm, Wc, p[pose.SCALE], angles, angles, gates)
     else:
         xa, Pa, updated = ekf_update(xa, Pa, za, None, None, params, R, angles, angles, gates)
@@ -319,12 +330,13 @@ def _put3(a, i, t):
 
 @jit
 def world_starts(W, words, run_ids, states, gens, held):
-    """``world_start`` for each run, writing the plant states (runs, size), generators (runs, 6, 4) and
+    """``world_start`` for each run, writing the plant states (size, runs), generators (runs, 6, 4) and
     held readings (runs, 3); returns (poses, z0, x0, lam), each (runs, 3)."""
     n = run_ids.size
     poses, z0, x0, lam = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    V = variant(W)
     for i in range(n):
-        p, z, x, noise, g, h = world_start(W, words, run_ids[i], states[i])
+        p, z, x, noise, g, h = world_start(W, V, words, run_ids[i], states, i)
         _put3(poses, i, p)
         _put3(z0, i, z)
         _put3(x0, i, x)
@@ -340,8 +352,9 @@ def world_steps(W, k, t_next, states, v, w, dt, lam, gens, held):
     returns (poses, z, fault flags) of the new time."""
     n = v.size
     poses, z, flags = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int8)
+    V = variant(W)
     for i in range(n):
-        p, zi, f, noise, g, h = world_step(W, k, t_next, states[i], v[i], w[i], dt, (lam[i, 0], lam[i, 1], lam[i, 2]),
+        p, zi, f, noise, g, h = world_step(W, V, k, t_next, states, i, v[i], w[i], dt, (lam[i, 0], lam[i, 1], lam[i, 2]),
                                        take_gens(gens, i), (held[i, 0], held[i, 1], held[i, 2]))
         _put3(poses, i, p)
         _put3(z, i, zi)
@@ -367,8 +380,9 @@ def first_readings(W, words, run_ids, poses, gens, held):
     returns (z0, x0), each (runs, 3)."""
     n = run_ids.size
     z0, x0 = np.empty((n, 3)), np.empty((n, 3))
+    V = variant(W)
     for i in range(n):
-        z, x, _, g, h = first_reading(W, words, run_ids[i], (poses[i, 0], poses[i, 1], poses[i, 2]))
+        z, x, _, g, h = first_reading(W, V, words, run_ids[i], (poses[i, 0], poses[i, 1], poses[i, 2]))
         _put3(z0, i, z)
         _put3(x0, i, x)
         _put3(held, i, h)
@@ -383,8 +397,9 @@ def readings(W, k, t_next, poses, gens, held):
     its own truth."""
     n = poses.shape[0]
     z, flags = np.empty((n, 3)), np.empty(n, dtype=np.int8)
+    V = variant(W)
     for i in range(n):
-        zi, f, _, g, h = sense(W, k, t_next, (poses[i, 0], poses[i, 1], poses[i, 2]), take_gens(gens, i), (held[i, 0], held[i, 1], held[i, 2]))
+        zi, f, _, g, h = sense(W, V, k, t_next, (poses[i, 0], poses[i, 1], poses[i, 2]), take_gens(gens, i), (held[i, 0], held[i, 1], held[i, 2]))
         _put3(z, i, zi)
         _put3(held, i, h)
         flags[i] = f

@@ -108,7 +108,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
     injected = np.zeros((n, steps + 1) if sc.faults.active else (0, 0), dtype=np.int8)
 
     words, run_ids = seed_words(seed), np.ascontiguousarray(ids, dtype=np.int64)
-    states, gens, held = np.empty((n, W.state_size)), np.empty((n, 6, 4), dtype=np.uint64), np.empty((n, 3))
+    states, gens, held = np.empty((W.state_size, n)), np.empty((n, 6, 4), dtype=np.uint64), np.empty((n, 3))
     signals = {name: np.empty((n, steps)) for name in plant.signals}
     if compiled_plant:
         pose[:, 0], meas[:, 0], x0, lam = cycle.world_starts(W, words, run_ids, states, gens, held)
@@ -134,7 +134,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         if compiled_plant:
             pose[:, k + 1], meas[:, k + 1], flags = cycle.world_steps(W, k, time[k + 1], states, v[:, k], w[:, k], dt, lam, gens, held)
             for j, name in enumerate(plant.signals):  # a built-in physical plant's, in its state (``plants.signals``)
-                signals[name][:, k] = states[:, FIRST_SIGNAL + j]
+                signals[name][:, k] = states[FIRST_SIGNAL + j]
         else:
             states = plant.step(time[k], states, u, dt)
             pose[:, k + 1] = _poses(plant, states, n)

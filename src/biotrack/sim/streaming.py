@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from ..geometry import wrap_scalar
@@ -53,105 +54,108 @@ _PHYSICAL, _PEAK_TORQUE, _SATURATED, _PEAK_WHEEL, _PEAK_SLIP = 29, 30, 31, 32, 3
 SLOTS = 34
 
 
-@jit
+@jit_inline
 def _max(acc, value):
     """max that keeps a NaN, as numpy's max does."""
-    return acc if acc != acc or acc >= value else value
-
-
-@jit
-def _add_square(acc, slot, value):
-    if math.isfinite(value):
-        acc[slot] += value
-        acc[slot + 1] += 1.0
-
-
-@jit
-def begin(acc):
-    acc[:] = 0.0
-    acc[_PEAK_V] = acc[_PEAK_A] = acc[_PEAK_ALPHA] = -math.inf
-    acc[_PEAK_TORQUE] = acc[_PEAK_WHEEL] = acc[_PEAK_SLIP] = -math.inf
+    return vmath.select((acc != acc) | (acc >= value), acc, value)
 
 
 @jit_inline
-def add_pose(acc, true, meas, est, ref, status, steady):
+def _add_square(acc, slot, j, value):
+    """A term of a sum of squares and its count, a NaN or infinite term left out (as nanmean)."""
+    finite = abs(value) < math.inf
+    acc[slot, j] += vmath.select(finite, value, 0.0)
+    acc[slot + 1, j] += vmath.select(finite, 1.0, 0.0)
+
+
+@jit_inline
+def begin(acc, j):
+    """Lane j's accumulator (``acc`` is (SLOTS, lanes)) at the start of a run."""
+    for slot in range(SLOTS):
+        acc[slot, j] = 0.0
+    acc[_PEAK_V, j] = acc[_PEAK_A, j] = acc[_PEAK_ALPHA, j] = -math.inf
+    acc[_PEAK_TORQUE, j] = acc[_PEAK_WHEEL, j] = acc[_PEAK_SLIP, j] = -math.inf
+
+
+@jit_inline
+def add_pose(acc, j, true, meas, est, ref, status, steady):
     """One time's poses (3-tuples: true, measured, estimated; the reference position) and filter status.
 
-    ``steady`` is true in the second half of the run (from step steps // 2 on).
+    ``steady`` is true in the second half of the run (from step steps // 2 on). Branch-free, as the
+    other kernels here, so that a loop over lanes vectorises.
     """
     track = (true[0] - ref[0]) ** 2 + (true[1] - ref[1]) ** 2
-    _add_square(acc, _TRACK, track)
-    if steady:
-        _add_square(acc, _STEADY, track)
-    _add_square(acc, _EST, (est[0] - true[0]) ** 2 + (est[1] - true[1]) ** 2)
-    _add_square(acc, _EST_H, wrap_scalar(est[2] - true[2]) ** 2)
-    _add_square(acc, _MEAS, (meas[0] - true[0]) ** 2 + (meas[1] - true[1]) ** 2)
-    _add_square(acc, _MEAS_H, wrap_scalar(meas[2] - true[2]) ** 2)
+    _add_square(acc, _TRACK, j, track)
+    _add_square(acc, _STEADY, j, vmath.select(steady, track, math.nan))
+    _add_square(acc, _EST, j, (est[0] - true[0]) ** 2 + (est[1] - true[1]) ** 2)
+    _add_square(acc, _EST_H, j, wrap_scalar(est[2] - true[2]) ** 2)
+    _add_square(acc, _MEAS, j, (meas[0] - true[0]) ** 2 + (meas[1] - true[1]) ** 2)
+    _add_square(acc, _MEAS_H, j, wrap_scalar(meas[2] - true[2]) ** 2)
     for slot, flag in ((_USED, USED), (_PARTIAL, PARTIAL), (_MISSING, MISSING), (_REJECTED, REJECTED), (_REPAIRED, REPAIRED)):
-        if status & flag:
-            acc[slot] += 1.0
+        acc[slot, j] += vmath.select((status & flag) != 0, 1.0, 0.0)
 
 
 @jit_inline
-def add_command(acc, v, w, w_d, dt):
+def add_command(acc, j, v, w, w_d, dt):
     """One step's command (v, w) and the reference's turn rate w_d; the robot is at rest before the first."""
-    dv = (v - acc[_V_PREV]) / dt
-    acc[_PEAK_V] = _max(acc[_PEAK_V], v)
-    acc[_PEAK_A] = _max(acc[_PEAK_A], abs(dv))
-    acc[_PEAK_ALPHA] = _max(acc[_PEAK_ALPHA], abs((w - acc[_W_PREV]) / dt))
-    if acc[_COMMANDS] == 0.0:
-        acc[_V0] = v
-    else:  # command roughness leaves the step from rest out
-        acc[_N_DV] += 1.0
-        delta = dv - acc[_MEAN_DV]
-        acc[_MEAN_DV] += delta / acc[_N_DV]
-        acc[_M2_DV] += delta * (dv - acc[_MEAN_DV])
+    dv = (v - acc[_V_PREV, j]) / dt
+    acc[_PEAK_V, j] = _max(acc[_PEAK_V, j], v)
+    acc[_PEAK_A, j] = _max(acc[_PEAK_A, j], abs(dv))
+    acc[_PEAK_ALPHA, j] = _max(acc[_PEAK_ALPHA, j], abs((w - acc[_W_PREV, j]) / dt))
+    first = acc[_COMMANDS, j] == 0.0
+    acc[_V0, j] = vmath.select(first, v, acc[_V0, j])
+    # command roughness leaves the step from rest out (Welford's update, taken from the second command on)
+    n = acc[_N_DV, j] + vmath.select(first, 0.0, 1.0)
+    delta = dv - acc[_MEAN_DV, j]
+    mean = acc[_MEAN_DV, j] + delta / n
+    acc[_M2_DV, j] = vmath.select(first, acc[_M2_DV, j], acc[_M2_DV, j] + delta * (dv - mean))
+    acc[_MEAN_DV, j] = vmath.select(first, acc[_MEAN_DV, j], mean)
+    acc[_N_DV, j] = n
     off = w - w_d  # chattering: sign changes of w - w_d, zeros skipped
-    sign = 1.0 if off > 0 else (-1.0 if off < 0 else 0.0)
-    if sign != 0.0:
-        if acc[_LAST_SIGN] != 0.0 and sign != acc[_LAST_SIGN]:
-            acc[_SIGN_CHANGES] += 1.0
-        acc[_LAST_SIGN] = sign
-    acc[_V_PREV], acc[_W_PREV] = v, w
-    acc[_COMMANDS] += 1.0
+    sign = vmath.select(off > 0, 1.0, vmath.select(off < 0, -1.0, 0.0))
+    last = acc[_LAST_SIGN, j]
+    acc[_SIGN_CHANGES, j] += vmath.select((sign != 0.0) & (last != 0.0) & (sign != last), 1.0, 0.0)
+    acc[_LAST_SIGN, j] = vmath.select(sign == 0.0, last, sign)
+    acc[_V_PREV, j], acc[_W_PREV, j] = v, w
+    acc[_COMMANDS, j] += 1.0
 
 
 @jit_inline
-def add_plant(acc, state):
-    """One step's physical signals from the plant's state (``plants.signals``)."""
-    acc[_PHYSICAL] = 1.0
-    acc[_PEAK_TORQUE] = _max(acc[_PEAK_TORQUE], state[sig.PEAK_TORQUE])
-    acc[_SATURATED] += state[sig.TIME_SATURATED]
-    acc[_PEAK_WHEEL] = _max(acc[_PEAK_WHEEL], state[sig.PEAK_WHEEL_SPEED])
-    acc[_PEAK_SLIP] = _max(acc[_PEAK_SLIP], state[sig.PEAK_SLIP])
+def add_plant(acc, j, states):
+    """One step's physical signals from the plant's state, column j of ``states`` (``plants.signals``)."""
+    acc[_PHYSICAL, j] = 1.0
+    acc[_PEAK_TORQUE, j] = _max(acc[_PEAK_TORQUE, j], states[sig.PEAK_TORQUE, j])
+    acc[_SATURATED, j] += states[sig.TIME_SATURATED, j]
+    acc[_PEAK_WHEEL, j] = _max(acc[_PEAK_WHEEL, j], states[sig.PEAK_WHEEL_SPEED, j])
+    acc[_PEAK_SLIP, j] = _max(acc[_PEAK_SLIP, j], states[sig.PEAK_SLIP, j])
 
 
 @jit
-def _rms(acc, slot):
-    return math.sqrt(acc[slot] / acc[slot + 1]) if acc[slot + 1] > 0 else math.nan
+def _rms(acc, slot, j):
+    return math.sqrt(acc[slot, j] / acc[slot + 1, j]) if acc[slot + 1, j] > 0 else math.nan
 
 
 @jit
-def end(acc, final_pose, final_ref, dt, table, i):
-    """Column i of ``table`` (len(NAMES), runs): the metrics (in ``NAMES`` order) of run i."""
-    table[0, i] = acc[_PEAK_V]
-    table[1, i] = acc[_V0]
-    table[2, i] = acc[_PEAK_A]
-    table[3, i] = acc[_PEAK_ALPHA]
-    table[4, i] = _rms(acc, _TRACK)
-    table[5, i] = _rms(acc, _STEADY)
+def end(acc, j, final_pose, final_ref, dt, table, i):
+    """Column i of ``table`` (len(NAMES), runs): the metrics (in ``NAMES`` order) of the run in lane j."""
+    table[0, i] = acc[_PEAK_V, j]
+    table[1, i] = acc[_V0, j]
+    table[2, i] = acc[_PEAK_A, j]
+    table[3, i] = acc[_PEAK_ALPHA, j]
+    table[4, i] = _rms(acc, _TRACK, j)
+    table[5, i] = _rms(acc, _STEADY, j)
     table[6, i] = math.hypot(final_pose[0] - final_ref[0], final_pose[1] - final_ref[1])
-    table[7, i] = _rms(acc, _EST)
-    table[8, i] = _rms(acc, _EST_H)
-    table[9, i] = _rms(acc, _MEAS)
-    table[10, i] = _rms(acc, _MEAS_H)
-    table[11, i] = math.sqrt(acc[_M2_DV] / acc[_N_DV]) if acc[_N_DV] > 0 else math.nan
-    for j, slot in enumerate((_USED, _PARTIAL, _MISSING, _REJECTED, _REPAIRED)):
-        table[12 + j, i] = acc[slot]
-    table[17, i] = acc[_SIGN_CHANGES] / (acc[_COMMANDS] * dt)
-    physical = acc[_PHYSICAL] != 0.0
-    for j, slot in enumerate((_PEAK_TORQUE, _SATURATED, _PEAK_WHEEL, _PEAK_SLIP)):
-        table[18 + j, i] = acc[slot] if physical else math.nan
+    table[7, i] = _rms(acc, _EST, j)
+    table[8, i] = _rms(acc, _EST_H, j)
+    table[9, i] = _rms(acc, _MEAS, j)
+    table[10, i] = _rms(acc, _MEAS_H, j)
+    table[11, i] = math.sqrt(acc[_M2_DV, j] / acc[_N_DV, j]) if acc[_N_DV, j] > 0 else math.nan
+    for k, slot in enumerate((_USED, _PARTIAL, _MISSING, _REJECTED, _REPAIRED)):
+        table[12 + k, i] = acc[slot, j]
+    table[17, i] = acc[_SIGN_CHANGES, j] / (acc[_COMMANDS, j] * dt)
+    physical = acc[_PHYSICAL, j] != 0.0
+    for k, slot in enumerate((_PEAK_TORQUE, _SATURATED, _PEAK_WHEEL, _PEAK_SLIP)):
+        table[18 + k, i] = acc[slot, j] if physical else math.nan
 
 
 def new_table(runs):
