@@ -24,6 +24,7 @@ from biotrack.estimation import (
     linear_model,
     unicycle_pose_model,
 )
+from conftest import user_pose_model
 
 NAN, INF = float("nan"), float("inf")
 R3 = np.array([[1e-4, 2e-5, 0.0], [2e-5, 2e-4, 1e-5], [0.0, 1e-5, 3e-4]])
@@ -78,16 +79,20 @@ def test_ukf_with_a_bad_component_equals_filterpy_on_the_rest(drop, bad):
 
 
 def test_ukf_with_a_nan_component_equals_biotracks_own_filter_for_the_reduced_sensor():
-    """A UKF whose sensor reads (x, theta) only, built by hand, gives the same update to the bit."""
+    """A UKF whose sensor reads (x, theta) only, built by hand: the same update to the bit from the general
+    kernels (the pose model given as a user would), and to the rounding from the thesis's model's own."""
     full = unicycle_pose_model()
     reduced = StateSpaceModel(f=full.f, h=lambda s, params: s[np.array([0, 2])], n=3, m=2, nu=2,
                               state_angles=full.state_angles, meas_angles=np.array([False, True]))
     keep = [0, 2]
     z = X3 + np.array([0.01, NAN, -0.03])
-    a = UnscentedKalmanFilter(Q=1e-6, R=R3, points=SigmaPoints("merwe", alpha=0.5, kappa=0.0)).update(X3[None], P3[None], z[None])
-    b = UnscentedKalmanFilter(model=reduced, Q=1e-6, R=R3[np.ix_(keep, keep)],
-                              points=SigmaPoints("merwe", alpha=0.5, kappa=0.0)).update(X3[None], P3[None], z[keep][None])
+    points = SigmaPoints("merwe", alpha=0.5, kappa=0.0)
+    b = UnscentedKalmanFilter(model=reduced, Q=1e-6, R=R3[np.ix_(keep, keep)], points=points).update(X3[None], P3[None], z[keep][None])
+    a = UnscentedKalmanFilter(model=user_pose_model(), Q=1e-6, R=R3, points=points).update(X3[None], P3[None], z[None])
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    a = UnscentedKalmanFilter(Q=1e-6, R=R3, points=points).update(X3[None], P3[None], z[None])
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-12 * np.abs(P3).max())  # P - K S K^T: digits lost against |P|
 
 
 @pytest.mark.parametrize("cls", [KalmanFilter, ExtendedKalmanFilter])

@@ -16,13 +16,15 @@ from biotrack.estimation import (
     unicycle_pose_model,
 )
 from biotrack.estimation import _pose_kernels as pose
-from biotrack.estimation.health import REJECTED, REPAIRED, USED
+from biotrack.estimation.gating import gate_thresholds
+from biotrack.estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from biotrack.estimation.models import pose_measurement, pose_measurement_jacobian
 from biotrack.geometry import POSE_ANGLES
 from biotrack.robot import unicycle_jacobian, unicycle_model
 from conftest import user_pose_model
 
 NO_GATE = np.full(4, np.inf)
+NO_GATES = (np.inf,) * 4  # as the pose kernels take them
 
 
 def _covariance(rng, spread):
@@ -47,7 +49,7 @@ def test_the_pose_kernels_equal_the_general_sigma_point_kernels(seed, spread, ki
     np.testing.assert_allclose(x_fast, x_gen, rtol=0, atol=1e-12)
     np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-11, atol=1e-14)
     x_gen, P_gen, s_gen = ukf_update(x, P, z, pose_measurement, m.params, R, Wm, Wc, scale, POSE_ANGLES, POSE_ANGLES, NO_GATE)
-    x_fast, P_fast, s_fast = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, np.inf)
+    x_fast, P_fast, s_fast = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, NO_GATES)
     assert s_fast == s_gen  # USED, plus REPAIRED where the wrapped points left P near singular
     # rounding only: the subtraction P - K S K^T loses digits relative to the size of P
     size = max(1.0, np.abs(P).max())
@@ -61,10 +63,10 @@ def test_the_ukf_update_takes_the_sigma_point_form_when_the_heading_spread_is_wi
     assert scale * P[2, 2] > pose.SHORTCUT_SPREAD**2
     x, z, R = np.array([0.0, 0.0, 3.0]), np.array([0.1, 0.0, -3.0]), np.eye(3) * 0.01
     x_gen, P_gen, _ = ukf_update(x, P, z, pose_measurement, np.zeros(0), R, Wm, Wc, scale, POSE_ANGLES, POSE_ANGLES, NO_GATE)
-    x_fast, P_fast, _ = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, np.inf)
+    x_fast, P_fast, _ = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, NO_GATES)
     np.testing.assert_allclose(x_fast, x_gen, atol=1e-12)
     np.testing.assert_allclose(P_fast, pose.sym6(P_gen), atol=1e-12)
-    x_kf, _, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), np.inf)
+    x_kf, _, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), NO_GATES)
     assert abs(x_kf[2] - x_gen[2]) > 1e-3  # the points' headings wrapped: the Kalman form would differ here
 
 
@@ -79,7 +81,7 @@ def test_the_pose_ekf_kernels_equal_the_general_ones(seed):
     np.testing.assert_allclose(x_fast, x_gen, atol=1e-13)
     np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-12, atol=1e-15)
     x_gen, P_gen, _ = ekf_update(x, P, z, pose_measurement, pose_measurement_jacobian, np.zeros(0), R, POSE_ANGLES, POSE_ANGLES, NO_GATE)
-    x_fast, P_fast, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), np.inf)
+    x_fast, P_fast, _ = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), NO_GATES)
     np.testing.assert_allclose(x_fast, x_gen, atol=1e-12)
     np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=1e-10, atol=1e-14)
 
@@ -111,8 +113,46 @@ def test_the_gate_and_the_repair_in_the_pose_kernels():
     Wm, Wc, scale = SigmaPoints().weights(3)
     x, P, R = (0.0, 0.0, 0.0), pose.sym6(np.eye(3) * 1e-4), pose.sym6(np.eye(3) * 1e-4)
     far = (1.0, 0.0, 0.0)  # 70 sigma away
-    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, 11.34) == (x, P, REJECTED)
-    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, np.inf)[2] == USED
+    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, (np.inf, np.inf, np.inf, 11.34)) == (x, P, REJECTED)
+    assert pose.pose_ukf_update(x, P, far, R, tuple(Wm), tuple(Wc), scale, NO_GATES)[2] == USED
     broken = (1e-4, 2e-4, 0.0, 1e-4, 0.0, 1e-4)  # not positive definite
     x_new, P_new, status = pose.pose_ukf_predict(x, broken, 1.0, 0.0, 0.01, R, tuple(Wm), tuple(Wc), scale)
     assert status == REPAIRED and pose.positive_definite(P_new)
+
+
+MASKS = [m for m in np.ndindex(2, 2, 2) if 0 < sum(m) < 3]  # 1: the component is measured
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-3, 2.0), st.sampled_from(MASKS), st.sampled_from([np.nan, np.inf, -np.inf]),
+       st.sampled_from(["ukf", "ekf"]), st.sampled_from([None, 0.9, 0.999]))
+def test_a_measurement_with_gaps_is_corrected_as_the_general_kernels_do_on_its_finite_rows(seed, spread, mask, bad, kind, gate_probability):
+    """Each way of leaving components out (``_measured``), against ``ukf_update`` / ``ekf_update``, which
+    take the finite rows of h, H and R; the gate for the number of components measured included."""
+    rng = np.random.default_rng(seed)
+    x = np.array([rng.normal(), rng.normal(), rng.uniform(-np.pi, np.pi)])
+    P, R = _covariance(rng, spread), _covariance(rng, 0.05)
+    z = x + rng.normal(size=3) * 0.3
+    z[np.array(mask) == 0] = bad
+    gates = gate_thresholds(gate_probability, 3)
+    m = unicycle_pose_model()
+    if kind == "ukf":
+        Wm, Wc, scale = SigmaPoints().weights(3)
+        x_gen, P_gen, s_gen = ukf_update(x, P, z, pose_measurement, m.params, R, Wm, Wc, scale, POSE_ANGLES, POSE_ANGLES, gates)
+        x_fast, P_fast, s_fast = pose.pose_ukf_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(Wm), tuple(Wc), scale, tuple(gates))
+    else:
+        x_gen, P_gen, s_gen = ekf_update(x, P, z, pose_measurement, pose_measurement_jacobian, m.params, R, POSE_ANGLES, POSE_ANGLES, gates)
+        x_fast, P_fast, s_fast = pose.pose_kalman_update(tuple(x), pose.sym6(P), tuple(z), pose.sym6(R), tuple(gates))
+    assert s_fast == s_gen and s_fast & (PARTIAL | REJECTED)
+    size = max(1.0, np.abs(P).max())
+    np.testing.assert_allclose(np.subtract(x_fast, x_gen), 0.0, atol=1e-12 * size)
+    np.testing.assert_allclose(P_fast, pose.sym6(P_gen), rtol=0, atol=1e-11 * size)
+
+
+def test_no_finite_component_is_predict_only_and_without_a_filter_the_finite_ones_are_taken():
+    x, P = (1.0, 2.0, 0.5), pose.sym6(np.eye(3) * 0.1)
+    p = pose.filter_params(np.eye(3) * 1e-4, np.eye(3) * 1e-2, SigmaPoints().weights(3))
+    for kind in (pose.UKF, pose.EKF):
+        assert pose.update(kind, p, x, P, (np.nan, np.inf, np.nan)) == (x, P, MISSING)
+    assert pose.update(pose.NO_FILTER, p, x, P, (1.5, np.nan, -0.25)) == ((1.5, 2.0, -0.25), P, PARTIAL)
+    assert pose.update(pose.NO_FILTER, p, x, P, (1.5, 2.5, -0.25)) == ((1.5, 2.5, -0.25), P, USED)
+    assert pose.update(pose.NO_FILTER, p, x, P, (np.nan,) * 3) == (x, P, MISSING)

@@ -20,6 +20,10 @@ the predicted (x, P) is exactly the Kalman correction: the points reproduce x an
 S = P + R and Pxz = P (2.42-2.48 with Z_i = X_i). ``pose_ukf_update`` uses that form while the heading
 spread of the points stays well inside (-pi, pi), and the sigma-point form with Z = X otherwise, where
 wrapping the points' headings would make the two differ.
+
+A measurement with some components not finite is corrected with the finite ones alone (``health``):
+the innovation is kept at full size with the missing components' rows taken out of play (``_measured``),
+which is the correction with the measured rows of H and R alone, to the rounding.
 """
 
 import math
@@ -31,7 +35,7 @@ from .. import vmath
 from .._jit import jit, jit_inline
 from ..geometry import wrap_scalar
 from ..robot import euler_step, unicycle_step
-from .health import REJECTED, REPAIRED, USED, repair_covariance
+from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
 NO_FILTER, UKF, EKF = 0, 1, 2
 """The kinds of filter ``predict`` and ``update`` run."""
@@ -303,20 +307,70 @@ def pose_ukf_innovation(x, P, z, R, Wm, Wc, scale):
 
 
 @jit_inline
-def pose_kalman_update(x, P, z, R, gate):
-    """Kalman correction with the full pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
-
-    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T.
-    """
-    y, S, C = _kalman_innovation(x, P, z, R)
-    return _correct(x, P, y, S, C, gate)
+def _finite(z):
+    """Which components of z are finite (NaN and +-inf are not), a 3-tuple of bools, and how many."""
+    m = (abs(z[0]) < math.inf, abs(z[1]) < math.inf, abs(z[2]) < math.inf)
+    return m, int(m[0]) + int(m[1]) + int(m[2])
 
 
 @jit_inline
-def pose_ukf_update(x, P, z, R, Wm, Wc, scale, gate):
-    """UKF correction (2.42-2.48) with the full pose measured, from ``pose_ukf_innovation``; returns (x, P, status)."""
+def _measured(m, y, S, C):
+    """(y, S, C) with the components that m (``_finite``) leaves out taken out of play: their innovation 0,
+    their rows and columns of S those of the identity, their columns of C zero. S^-1 is then S^-1 of the
+    measured block beside the identity, so the gain has zero columns there and the correction, its
+    normalised innovation squared and its covariance are those of the measured components alone."""
+    m0, m1, m2 = m
+    y = (vmath.select(m0, y[0], 0.0), vmath.select(m1, y[1], 0.0), vmath.select(m2, y[2], 0.0))
+    s00, s01, s02, s11, s12, s22 = S
+    S = (vmath.select(m0, s00, 1.0), vmath.select(m0 & m1, s01, 0.0), vmath.select(m0 & m2, s02, 0.0),
+         vmath.select(m1, s11, 1.0), vmath.select(m1 & m2, s12, 0.0), vmath.select(m2, s22, 1.0))
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = C
+    C = (vmath.select(m0, c00, 0.0), vmath.select(m1, c01, 0.0), vmath.select(m2, c02, 0.0),
+         vmath.select(m0, c10, 0.0), vmath.select(m1, c11, 0.0), vmath.select(m2, c12, 0.0),
+         vmath.select(m0, c20, 0.0), vmath.select(m1, c21, 0.0), vmath.select(m2, c22, 0.0))
+    return y, S, C
+
+
+@jit_inline
+def _gate(gates, count):
+    """The chi-square gate for ``count`` measured components (1..3) from the 4 gates (``filter_params``)."""
+    return vmath.select(count == 3, gates[3], vmath.select(count == 2, gates[2], gates[1]))
+
+
+@jit_inline
+def _correct_measured(x, P, m, count, y, S, C, gates):
+    """``_correct`` with the ``count`` components m measured (at least one) against their gate; the
+    status says PARTIAL instead of USED when some were left out."""
+    y, S, C = _measured(m, y, S, C)
+    x, P, status = _correct(x, P, y, S, C, _gate(gates, count))
+    if count < 3 and status & USED:
+        status = (status ^ USED) | PARTIAL
+    return x, P, status
+
+
+@jit_inline
+def pose_kalman_update(x, P, z, R, gates):
+    """Kalman correction with the pose measured (H = I) (2.19-2.23, 2.28-2.32); returns (x, P, status).
+
+    S = P + R, K = P S^-1, x + K (z - x) with the heading residual and result wrapped, P - K S K^T;
+    over the finite components of z (none: MISSING, x and P as they were).
+    """
+    m, count = _finite(z)
+    if count == 0:
+        return x, P, MISSING
+    y, S, C = _kalman_innovation(x, P, z, R)
+    return _correct_measured(x, P, m, count, y, S, C, gates)
+
+
+@jit_inline
+def pose_ukf_update(x, P, z, R, Wm, Wc, scale, gates):
+    """UKF correction (2.42-2.48) with the pose measured, from ``pose_ukf_innovation``, over the finite
+    components of z (none: MISSING); returns (x, P, status)."""
+    m, count = _finite(z)
+    if count == 0:
+        return x, P, MISSING
     y, S, C = pose_ukf_innovation(x, P, z, R, Wm, Wc, scale)
-    return _correct(x, P, y, S, C, gate)
+    return _correct_measured(x, P, m, count, y, S, C, gates)
 
 
 @jit_inline
@@ -349,14 +403,23 @@ def predict(kind, p, x, P, v, w, dt, q_scale=1.0):
 
 
 @jit_inline
+def _gates(p):
+    return p[GATES], p[GATES + 1], p[GATES + 2], p[GATES + 3]
+
+
+@jit_inline
 def update(kind, p, x, P, z):
-    """The correction of a filter of this ``kind`` and parameters p with a whole measured pose z; (x, P,
-    status). With no filter the estimate is the measurement itself."""
+    """The correction of a filter of this ``kind`` and parameters p with the measured pose z; (x, P, status).
+
+    Components of z that are not finite are left out (PARTIAL; none finite: MISSING, x and P as they
+    were). With no filter the estimate is the measurement itself where it is finite."""
     if kind == UKF:
-        return pose_ukf_update(x, P, z, _six(p, R6), _seven(p, WM), _seven(p, WC), p[SCALE], p[GATES + 3])
+        return pose_ukf_update(x, P, z, _six(p, R6), _seven(p, WM), _seven(p, WC), p[SCALE], _gates(p))
     if kind == EKF:
-        return pose_kalman_update(x, P, z, _six(p, R6), p[GATES + 3])
-    return z, P, USED
+        return pose_kalman_update(x, P, z, _six(p, R6), _gates(p))
+    m, count = _finite(z)
+    x = (vmath.select(m[0], z[0], x[0]), vmath.select(m[1], z[1], x[1]), vmath.select(m[2], z[2], x[2]))
+    return x, P, USED if count == 3 else (PARTIAL if count > 0 else MISSING)
 
 
 @jit_inline
@@ -364,9 +427,9 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     """``predict`` then ``update`` with a whole measured pose z, in branch-free form, for a loop over lanes;
     returns (x, P, status, exact). Where ``exact`` is False the step needs what this form leaves out (a
     covariance to repair, the UKF's sigma-point form of the update, a pose not whole) and the caller
-    takes the step again by ``predict`` and ``correct``; elsewhere the numbers are theirs to the bit."""
+    takes the step again by ``predict`` and ``update``; elsewhere the numbers are theirs to the bit."""
+    whole = _finite(z)[1] == 3
     if kind == NO_FILTER:
-        whole = (abs(z[0]) < math.inf) & (abs(z[1]) < math.inf) & (abs(z[2]) < math.inf)
         return z, P, USED, whole
     if kind == UKF:
         x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE])
@@ -374,7 +437,6 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     else:
         x1, P1 = _ekf_moved(x, P, v, w, dt, _six(p, Q6))
         shortcut = True
-    whole = (abs(z[0]) < math.inf) & (abs(z[1]) < math.inf) & (abs(z[2]) < math.inf)
     y, S, C = _kalman_innovation(x1, P1, z, _six(p, R6))
     x2, P2, accepted = _corrected(x1, P1, y, S, C, p[GATES + 3])
     exact = positive_definite(P1) & shortcut & whole & (positive_definite(P2) | (not accepted))

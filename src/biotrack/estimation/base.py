@@ -133,19 +133,6 @@ class Filter(Stepwise):
             out.append(_batch("z", z, (m.m,)))
         return out
 
-    def _by_rows(self, z, pose_update, general_update):
-        """An update over the runs: the thesis's model's own kernels for the runs whose z is finite
-        (``pose``), the general kernels for the others (and for every other model); each run's numbers
-        are those it gets alone."""
-        fast = np.isfinite(z).all(axis=1) if self._pose else np.zeros(z.shape[0], dtype=bool)
-        if fast.all() or not fast.any():
-            return (pose_update if fast.all() else general_update)(slice(None))
-        parts = [pose_update(fast), general_update(~fast)]
-        out = [np.empty((z.shape[0],) + a.shape[1:], dtype=a.dtype) for a in parts[0]]
-        for o, a, b in zip(out, *parts):
-            o[fast], o[~fast] = a, b
-        return tuple(out)
-
     def _checked(self, step, where):
         check_bad_covariance(step[2], self.on_bad_covariance, where)
         return step

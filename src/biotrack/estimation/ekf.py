@@ -98,11 +98,10 @@ class KalmanFilter(Filter):
     def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        step = self._by_rows(
-            z,
-            lambda rows: pose.update_batch(pose.EKF, self._pose_params, x[rows], P[rows], z[rows]),
-            lambda rows: _ekf_update_batch(x[rows], P[rows], z[rows], m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate),
-        )
+        if self._pose:
+            step = pose.update_batch(pose.EKF, self._pose_params, x, P, z)
+        else:
+            step = _ekf_update_batch(x, P, z, m.h, m.H, m.params, self.R, m.state_angles, m.meas_angles, self._gate)
         return self._checked(step, "filter update")
 
     def _innovation(self, x, P, z):

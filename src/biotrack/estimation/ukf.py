@@ -133,11 +133,10 @@ class UnscentedKalmanFilter(Filter):
     def update_with_status(self, x, P, z):
         x, P, z = self._inputs(x, P, z=z)
         m = self.model
-        step = self._by_rows(
-            z,
-            lambda rows: pose.update_batch(pose.UKF, self._pose_params, x[rows], P[rows], z[rows]),
-            lambda rows: _ukf_update_batch(x[rows], P[rows], z[rows], m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate),
-        )
+        if self._pose:
+            step = pose.update_batch(pose.UKF, self._pose_params, x, P, z)
+        else:
+            step = _ukf_update_batch(x, P, z, m.h, m.params, self.R, *self._weights, m.state_angles, m.meas_angles, self._gate)
         return self._checked(step, "filter update")
 
     def _innovation(self, x, P, z):

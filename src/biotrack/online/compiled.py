@@ -167,7 +167,7 @@ def _cycle(s, c, t, z0, z1, z2):
             return 0.0, 0.0, RAISE_PREDICT
         code = WARN_PREDICT
     if _finite(x, P):  # else: stop, in _command
-        x, P, updated = cycle.correct(kind, p, x, P, (z0, z1, z2))
+        x, P, updated = pose.update(kind, p, x, P, (z0, z1, z2))
         status |= updated
         if updated & REPAIRED:
             if raising:

@@ -35,11 +35,7 @@ from ..control.base import condition_error
 from ..control.compiled import law
 from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.base import hold_unmeasured
-from ..estimation.ekf import ekf_update
-from ..estimation.health import MISSING
 from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half at the object level, beside command_objects)
-from ..estimation.ukf import ukf_update
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, run_state, standard_normal
 from ..noise.philox import normal_row, run_key
@@ -228,47 +224,12 @@ def command(law_kind, law_params, ref, x, v_d, w_d, ramp, law_state, u_prev, bou
 # ---- the filter's half ------------------------------------------------------------------------
 
 
-@jit
-def _corrected_with_gaps(kind, p, x, P, z):
-    """The correction from the finite components of z alone (some, not all): the general kernels of the
-    filters with the pose model's h and H, as the filter objects; without a filter, z where it is finite."""
-    xa = np.array([x[0], x[1], x[2]])
-    za = np.array([z[0], z[1], z[2]])
-    if kind == pose.NO_FILTER:
-        xa, updated = hold_unmeasured(xa, za)
-        return (xa[0], xa[1], xa[2]), P, updated
-    p00, p01, p02, p11, p12, p22 = P
-    Pa = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-    r00, r01, r02, r11, r12, r22 = p[pose.R6], p[pose.R6 + 1], p[pose.R6 + 2], p[pose.R6 + 3], p[pose.R6 + 4], p[pose.R6 + 5]
-    R = np.array([[r00, r01, r02], [r01, r11, r12], [r02, r12, r22]])
-    gates, params = np.array([p[pose.GATES + i] for i in range(4)]), np.zeros(0)
-    angles = np.array([False, False, True])  # the pose model's (``geometry.POSE_ANGLES``)
-    if kind == pose.UKF:
-        Wm, Wc = np.array([p[pose.WM + i] for i in range(7)]), np.array([p[pose.WC + i] for i in range(7)])
-        xa, Pa, updated = ukf_update(xa, Pa, za, None, params, R, Wm, Wc, p[pose.SCALE], angles, angles, gates)
-    else:
-        xa, Pa, updated = ekf_update(xa, Pa, za, None, None, params, R, angles, angles, gates)
-    return (xa[0], xa[1], xa[2]), (Pa[0, 0], Pa[0, 1], Pa[0, 2], Pa[1, 1], Pa[1, 2], Pa[2, 2]), updated
-
-
-@jit_inline
-def correct(kind, p, x, P, z):
-    """The filter's update with the measured pose z: a whole pose by the pose kernels, one with no finite
-    component skipped (MISSING), one with some by the general kernels; (x, P, status)."""
-    finite = (z[0] == z[0] and abs(z[0]) < math.inf, z[1] == z[1] and abs(z[1]) < math.inf, z[2] == z[2] and abs(z[2]) < math.inf)
-    if finite[0] and finite[1] and finite[2]:
-        return pose.update(kind, p, x, P, z)
-    if not (finite[0] or finite[1] or finite[2]):
-        return x, P, MISSING
-    return _corrected_with_gaps(kind, p, x, P, z)
-
-
 @jit_inline
 def estimate(kind, p, x, P, v, w, dt, z):
     """The filter's step after the plant moved with (v, w) over dt and the sensor read z (3.14):
     predict with the command, correct with the measurement; returns the new (x, P, status)."""
     x, P, predicted = pose.predict(kind, p, x, P, v, w, dt)
-    x, P, corrected = correct(kind, p, x, P, z)
+    x, P, corrected = pose.update(kind, p, x, P, z)
     return x, P, predicted | corrected
 
 
