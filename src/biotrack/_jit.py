@@ -208,3 +208,9 @@ def kernel(signature):
 
     return decorate
 
+
+jit_piece = numba.njit(error_model="numpy", inline="always")
+"""``jit`` for a piece of code with few callers, each compiled once (a half of a loop's step, the block of
+the batch loop, the filter's step taken out of line): numba inlines its code into each caller, so it is
+not also compiled, optimised and linked on its own (LLVM optimises every function a kernel links once
+more inside it, so each level of functions compiled on their own costs the whole of what is below it)."""

@@ -16,7 +16,9 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from numba import types
+
+from .._jit import jit, kernel
 from ._ziggurat import FI, KI, WI, ZIGGURAT_NOR_INV_R, ZIGGURAT_NOR_R
 
 _U = np.uint64
@@ -103,10 +105,16 @@ def _step(g):
     return hi, lo, g[2], g[3]
 
 
-@jit
-def seed_state(words, run, stream=0):
-    """``SeedSequence(seed, spawn_key=(run,)).generate_state(4, uint64)`` for the seed's ``words``, or
-    with a ``stream`` > 0 that of spawn_key=(run, stream)."""
+_WORDS = types.uint64[::1]
+_RUN_STREAM = (_WORDS, types.int64, types.int64)
+"""(words, run, stream): one signature for every stream, so that a stream given as a constant does not
+compile a kernel of its own (numba specialises a kernel on a constant argument's value)."""
+
+
+@kernel(_WORDS(*_RUN_STREAM))
+def seed_state(words, run, stream):
+    """``SeedSequence(seed, spawn_key=(run,)).generate_state(4, uint64)`` for the seed's ``words`` (stream
+    0), or with a ``stream`` > 0 that of spawn_key=(run, stream)."""
     n_seed = words.size
     run = _U(run)
     n_run = 2 if run >> _S32 else 1
@@ -143,10 +151,10 @@ def seed_state(words, run, stream=0):
     return out
 
 
-@jit
-def run_state(words, run, stream=0):
-    """The generator PCG64(SeedSequence(seed, spawn_key=(run,))) for the seed's ``words``, or with a
-    ``stream`` > 0 that of spawn_key=(run, stream) (``noise.run_generator``: a run's other draws)."""
+@kernel(types.UniTuple(types.uint64, 4)(*_RUN_STREAM))
+def run_state(words, run, stream):
+    """The generator PCG64(SeedSequence(seed, spawn_key=(run,))) for the seed's ``words`` (stream 0), or
+    with a ``stream`` > 0 that of spawn_key=(run, stream) (``noise.run_generator``: a run's other draws)."""
     out = seed_state(words, run, stream)
     # PCG64 seeding (pcg_setseq_128_srandom_r): seed = out[0:2], sequence = out[2:4], high word first
     inc_hi = (out[2] << _ONE) | (out[3] >> _S63)
@@ -160,7 +168,7 @@ def run_state(words, run, stream=0):
 def _run_states(words, run_ids):
     states = np.empty((run_ids.size, 4), dtype=np.uint64)
     for i in range(run_ids.size):
-        states[i, 0], states[i, 1], states[i, 2], states[i, 3] = run_state(words, run_ids[i])
+        states[i, 0], states[i, 1], states[i, 2], states[i, 3] = run_state(words, run_ids[i], 0)
     return states
 
 
@@ -265,7 +273,7 @@ def chisquare(g, dof):
 def _standard_normals(words, run_ids, count):
     out = np.empty((run_ids.size, count))
     for i in range(run_ids.size):
-        g = run_state(words, run_ids[i])
+        g = run_state(words, run_ids[i], 0)
         for k in range(count):
             out[i, k], g = standard_normal(g)
     return out

@@ -77,7 +77,7 @@ def normal_row(key, k):
 @jit
 def run_key(words, run):
     """Run ``run``'s key: ``SeedSequence(seed, spawn_key=(run,)).generate_state(2, uint32)`` for the seed's words."""
-    first = seed_state(words, run)[0]
+    first = seed_state(words, run, 0)[0]
     return first & _M32, first >> _S32
 
 

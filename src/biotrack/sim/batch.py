@@ -17,7 +17,8 @@ import numba
 import numpy as np
 
 from .. import vmath
-from .._jit import jit, jit_inline
+from .._jit import jit, jit_inline, jit_piece
+from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
 from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
@@ -52,6 +53,11 @@ def _soft_start_series(time, tau):
 def _put(h, i, k, a):
     h[i, k, 0], h[i, k, 1], h[i, k, 2] = a
 
+
+# The kinds as this module's globals: numba takes a global int as a constant (a call with it compiles
+# for that kind alone, its other branches dropped), another module's attribute as a plain int.
+BIOINSPIRED, BACKSTEPPING, SLIDING_MODE, FEEDBACK_LINEARIZATION = bioinspired.KIND, backstepping.KIND, sliding_mode.KIND, feedback_linearization.KIND
+NO_FILTER, UKF, EKF = pose.NO_FILTER, pose.UKF, pose.EKF
 
 LANES = 16
 """Runs a block steps side by side, lane j the j-th: two 512-bit registers of doubles (8 lanes did not vectorise)."""
@@ -89,14 +95,53 @@ def _estimate(kind, p, x, P, v, w, dt, z):
     return cycle.estimate(kind, p, x, P, v, w, dt, z)
 
 
-@jit_inline
-def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+@jit_piece
+def _commands(law_kind, lanes, L, command, x_, law_s, v_, w_, stopped_, acc):
+    """The controller's half of a step for every lane, by the law of this kind (a constant: the loop
+    vectorises): the command from each lane's estimate, a robot stopped for good at an insane one."""
+    ref_k, v_d_k, w_d_k, ramp_k = command
+    dt = L.dt
+    for j in range(lanes):
+        x = _get3(x_, j)
+        v_new, w_new, law_new = cycle.command(law_kind, L.law, ref_k, x, v_d_k, w_d_k, ramp_k, law_s[j], (v_[j], w_[j]), L.bounds, dt, dt)
+        stopped = stopped_[j] | (not sane_command(v_new, w_new))  # never executed: the robot stops and stays at rest
+        v = vmath.select(stopped, 0.0, v_new)
+        w = vmath.select(stopped, 0.0, w_new)
+        law_s[j] = vmath.select(stopped, law_s[j], law_new)
+        v_[j], w_[j], stopped_[j] = v, w, stopped
+        streaming.add_command(acc, j, v, w, w_d_k, dt)
+
+
+@jit_piece
+def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_):
+    """The filter's half of a step for every lane, by the filter of this kind (a constant): the branch-free
+    ``pose.fast_step`` in a loop that vectorises, then the lanes it leaves out taken again one by one."""
+    for j in range(lanes):
+        x, P = _get3(x_, j), _get6(P_, j)
+        _set3(x_before, j, x)
+        _set6(P_before, j, P)
+        x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
+        _set3(x_, j, x)
+        _set6(P_, j, P)
+        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        status_[j] = status | extra_[j]
+    for j in range(lanes):
+        if not exact_[j]:
+            x, P, status = _estimate(filter_kind, L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt, _get3(z_, j))
+            _set3(x_, j, x)
+            _set6(P_, j, P)
+            status_[j] = status | extra_[j]
+
+
+@jit_piece
+def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
     """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
     block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
 
-    The kinds and the world's variant come as constants (``_kernel``), so a loop over lanes holds one law,
-    one filter and one plant and no branch LLVM cannot turn into selects: it runs in SIMD lanes. What the
-    lanes' form leaves out is taken lane by lane after it: a filter step ``pose.fast_step`` marks as not
+    The world's variant (``cycle.variant``: plant kind, tails, faults) comes as constants (``_kernel``),
+    and each half of a step is a loop over the lanes for the batch's law (``_commands``) and filter
+    (``_filter_steps``), chosen before the loop: so a loop holds one law, one filter and one plant and no
+    branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is taken lane by lane after it: a filter step ``pose.fast_step`` marks as not
     exact is taken again by ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a
     pose not whole). A block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``)
     comes as an argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and
@@ -129,7 +174,7 @@ def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v
             cycle.put_gens(gens, j, g)
             keys[0, j], keys[1, j] = g[0][0], g[0][1]
             P, repaired = P0, 0
-            if filter_kind != pose.NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
+            if L.filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
                 P, repaired = pose.checked_covariance(P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
@@ -156,16 +201,16 @@ def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v
             ref_k = (ref[k, 0], ref[k, 1], ref[k, 2])
             v_d_k, w_d_k, ramp_k = v_d[k], w_d[k], ramp[k]
             t_next = (k + 1) * dt
-            for j in range(lanes):  # the controller's half and the world's
-                x = _get3(x_, j)
-                v_new, w_new, law_new = cycle.command(law_kind, L.law, ref_k, x, v_d_k, w_d_k, ramp_k, law_s[j], (v_[j], w_[j]), L.bounds, dt, dt)
-                stopped = stopped_[j] | (not sane_command(v_new, w_new))  # never executed: the robot stops and stays at rest
-                v = vmath.select(stopped, 0.0, v_new)
-                w = vmath.select(stopped, 0.0, w_new)
-                law_s[j] = vmath.select(stopped, law_s[j], law_new)
-                v_[j], w_[j], stopped_[j] = v, w, stopped
-                streaming.add_command(acc, j, v, w, w_d_k, dt)
-            for j in range(lanes):
+            command = (ref_k, v_d_k, w_d_k, ramp_k)
+            if L.law_kind == BIOINSPIRED:  # the controller's half, a loop over lanes for each law
+                _commands(BIOINSPIRED, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
+            elif L.law_kind == BACKSTEPPING:
+                _commands(BACKSTEPPING, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
+            elif L.law_kind == SLIDING_MODE:
+                _commands(SLIDING_MODE, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
+            else:
+                _commands(FEEDBACK_LINEARIZATION, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
+            for j in range(lanes):  # the world's half
                 v, w = v_[j], w_[j]
                 key = (keys[0, j], keys[1, j], keys[0, j], keys[1, j])
                 g = cycle.take_gens(gens, j) if draws_kept else (key, key, key, (key, key, key))
@@ -187,21 +232,12 @@ def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v
                     v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
                     if law_h.shape[0]:
                         law_h[base + j, k] = law_s[j]
-            for j in range(lanes):  # the filter's half
-                x, P = _get3(x_, j), _get6(P_, j)
-                _set3(x_before, j, x)
-                _set6(P_before, j, P)
-                x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], dt, _get3(z_, j))
-                _set3(x_, j, x)
-                _set6(P_, j, P)
-                extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
-                status_[j] = status | extra_[j]
-            for j in range(lanes):  # the lanes the branch-free step left out
-                if not exact_[j]:
-                    x, P, status = _estimate(filter_kind, L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], dt, _get3(z_, j))
-                    _set3(x_, j, x)
-                    _set6(P_, j, P)
-                    status_[j] = status | extra_[j]
+            if L.filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
+                _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
+            elif L.filter_kind == EKF:
+                _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
+            else:
+                _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
             extra_[:] = 0
         for j in range(m):
             streaming.end(acc, j, _get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
@@ -210,16 +246,17 @@ def _block(law_kind, filter_kind, V, lanes, lo, hi, words, run_ids, L, W, ref, v
 _KERNELS = {}
 
 
-def _kernel(law_kind, filter_kind, V):
-    """The compiled loop of one law, filter and world variant: ``_block`` with them as constants, compiled
-    (or loaded from the cache) on first use, so a process compiles only the loops it runs."""
-    key = (int(law_kind), int(filter_kind), tuple(V))
+def _kernel(V):
+    """The compiled loop of one world variant: ``_block`` with it as constants, compiled (or loaded from the
+    cache) on first use, so a process compiles only the loops it runs. It holds a loop over lanes for each
+    law and each filter, chosen as a step starts (a kernel per law and filter would compile 12 times over)."""
+    key = (int(V[0]), bool(V[1]), bool(V[2]))
     if key not in _KERNELS:
-        LAW, FILTER, (PLANT, TAILS, FAULTS) = key[0], key[1], (int(V[0]), bool(V[1]), bool(V[2]))
+        PLANT, TAILS, FAULTS = key
 
         @numba.njit(nogil=True, cache=True, error_model="numpy")
         def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
-            _block(LAW, FILTER, (PLANT, TAILS, FAULTS), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
+            _block((PLANT, TAILS, FAULTS), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
 
         _KERNELS[key] = runs
     return _KERNELS[key]
@@ -316,6 +353,6 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         hist,
         out,
     )
-    runs = _kernel(L.law_kind, L.filter_kind, cycle.variant(W))
+    runs = _kernel(cycle.variant(W))
     _in_threads(n, lambda lo, hi: runs(LANES, lo, hi, *args))
     return (hist if record else None), out

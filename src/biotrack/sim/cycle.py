@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import vmath
-from .._jit import jit, jit_inline
+from .._jit import jit, jit_inline, jit_piece
 from ..control.base import condition_error
 from ..control.compiled import law
 from ..control.limits import limit_command
@@ -166,7 +166,7 @@ def first_reading(W, V, words, run, p):
     return z, x0, lam, gens, z
 
 
-@jit_inline
+@jit_piece
 def world_start(W, V, words, run, states, j):
     """Run ``run``'s start: the plant's state at the start pose (written into column j of ``states``) and its
     first reading; returns (pose, z0, x0, lam, gens, held) (``first_reading``)."""
@@ -224,7 +224,7 @@ def command(law_kind, law_params, ref, x, v_d, w_d, ramp, law_state, u_prev, bou
 # ---- the filter's half ------------------------------------------------------------------------
 
 
-@jit_inline
+@jit_piece
 def estimate(kind, p, x, P, v, w, dt, z):
     """The filter's step after the plant moved with (v, w) over dt and the sensor read z (3.14):
     predict with the command, correct with the measurement; returns the new (x, P, status)."""
