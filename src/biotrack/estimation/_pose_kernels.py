@@ -404,6 +404,7 @@ def predict(kind, p, x, P, v, w, dt, q_scale=1.0):
 
 @jit_inline
 def _gates(p):
+    """The chi-square gates for 0..3 measured components (the GATES slots)."""
     return p[GATES], p[GATES + 1], p[GATES + 2], p[GATES + 3]
 
 

@@ -15,7 +15,6 @@ loops keep it in registers.
 import math
 
 import numpy as np
-
 from numba import types
 
 from .._jit import jit, kernel

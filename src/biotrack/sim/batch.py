@@ -141,11 +141,12 @@ def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist
     The world's variant (``cycle.variant``: plant kind, tails, faults) comes as constants (``_kernel``),
     and each half of a step is a loop over the lanes for the batch's law (``_commands``) and filter
     (``_filter_steps``), chosen before the loop: so a loop holds one law, one filter and one plant and no
-    branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is taken lane by lane after it: a filter step ``pose.fast_step`` marks as not
-    exact is taken again by ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a
-    pose not whole). A block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``)
-    comes as an argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and
-    does not vectorise the unrolled copies.
+    branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
+    taken lane by lane after it: a filter step ``pose.fast_step`` marks as not exact is taken again by
+    ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a pose not whole). A
+    block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``) comes as an
+    argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and does not
+    vectorise the unrolled copies.
     """
     pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h = hist
     B = LANES  # the arrays' rows: a constant length, so that LLVM knows rows apart
