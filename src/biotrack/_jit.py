@@ -111,7 +111,7 @@ caching.CacheImpl._locator_classes.insert(0, _SourceDigestLocator)
 
 def cache_is_cold():
     """True when no kernel of this state of the sources has been compiled into the cache yet: the next
-    run compiles (about a minute on 2 cores), and a command says so. One look at one folder; False under NUMBA_DISABLE_JIT."""
+    run compiles (a minute or two on 2 cores), and a command says so. One look at one folder; False under NUMBA_DISABLE_JIT."""
     if numba.config.DISABLE_JIT:
         return False
     try:

@@ -172,7 +172,7 @@ def compiling(console=None, timed=True):
         return
     console = console or Console(stderr=True)
     start = time.perf_counter()
-    console.print("compiling kernels, first run only (about a minute; later runs load them from the cache)", style="yellow")
+    console.print("compiling kernels, first run only (a minute or two; later runs load them from the cache)", style="yellow")
     yield
     if timed:
         console.print(f"compiled and ran in {time.perf_counter() - start:.0f} s", style="yellow")
