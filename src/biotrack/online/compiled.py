@@ -7,7 +7,7 @@ some components not finite is corrected from the others) and ``command`` (the re
 soft start, the law and the limits). The tracker's state lives in one small float64 array that the
 kernel updates in place; its constants in another, built once (``constants``) from the components'
 specs, whose layout the header of that array records, so nothing here knows a law's or a filter's
-parameters. Nothing is allocated on the way for a whole measured pose.
+parameters. Nothing is allocated on the way, for a whole measured pose or one with gaps.
 
 The kernels report what Python must do through an integer code: 0 when all is done, else the bits
 ``WARN_PREDICT`` / ``WARN_UPDATE`` (a covariance was repaired: warn) or one of the error codes,

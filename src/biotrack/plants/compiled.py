@@ -22,12 +22,13 @@ def start(kind, p, states, j, pose):
 
 
 @jit_inline
-def step(kind, p, states, j, k, v, w, dt):
-    """Step k of the plant under the command (v, w) over dt (column j of ``states`` updated); returns the new pose."""
+def step(kind, motion, p, states, j, k, v, w, dt):
+    """Step k of the plant under the command (v, w) over dt (column j of ``states`` updated); returns the new
+    pose. ``motion`` is the kinematic plant's branches (``kinematic.motion``), given by the caller."""
     if kind == limited.KIND:
         return limited.step(p, states[:, j], k, v, w, dt)
     if kind == dynamic.KIND:
         return dynamic.step(p, states[:, j], k, v, w, dt)
-    pose = kinematic.kinematic_step(p, (states[0, j], states[1, j], states[2, j]), k, v, w, dt)
+    pose = kinematic.kinematic_step(p, motion, (states[0, j], states[1, j], states[2, j]), k, v, w, dt)
     states[0, j], states[1, j], states[2, j] = pose
     return pose

@@ -144,7 +144,7 @@ def step(p, state, k, v, w, dt):
         peak_wheel = max(peak_wheel, abs(state[sig.WHEEL_LEFT]), abs(state[sig.WHEEL_RIGHT]))
         peak_slip = max(peak_slip, abs(state[sig.SLIP_LEFT]), abs(state[sig.SLIP_RIGHT]))
     state[sig.PEAK_TORQUE], state[sig.PEAK_WHEEL_SPEED], state[sig.PEAK_SLIP], state[sig.TIME_SATURATED] = peak_torque, peak_wheel, peak_slip, saturated
-    x, y, theta = kinematic.kicked(p, k, state[0], state[1], state[2])
+    x, y, theta = kinematic.kicked(p, kinematic.motion(p)[1], k, state[0], state[1], state[2])
     state[0], state[1], state[2] = x, y, theta
     return x, y, theta
 

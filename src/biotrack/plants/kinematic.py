@@ -121,9 +121,18 @@ def executed(p, v, w):
 
 
 @jit_inline
-def kicked(p, k, x, y, theta):
-    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it (computed at every step and
-    chosen: no branch, so that a loop over lanes vectorises with it)."""
+def motion(p):
+    """(exact arc, kick): whether a plant with parameters p integrates the exact arc and whether it takes a
+    kick, the branches of ``move`` (a compiled loop has them as constants, ``sim.cycle.variant``)."""
+    return p[EXACT_ARC] != 0.0, p[KICK_STEP] >= 0.0
+
+
+@jit_inline
+def kicked(p, kick, k, x, y, theta):
+    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it: with ``kick`` (``motion``)
+    computed at every step and chosen (no branch, so that a loop over lanes vectorises with it)."""
+    if not kick:
+        return x, y, theta
     s, c = vmath.sincos(theta)
     forward, left, turn = p[KICK], p[KICK + 1], p[KICK + 2]
     hit = k + 1 == p[KICK_STEP]
@@ -132,19 +141,20 @@ def kicked(p, k, x, y, theta):
 
 
 @jit_inline
-def move(p, pose, k, v_true, w_true, dt):
-    """The pose after step k from ``pose`` at the body speeds executed: the unicycle (2.50), then the kick
-    if it falls on pose k + 1."""
-    x, y, theta = unicycle_step(pose[0], pose[1], pose[2], v_true, w_true, dt, p[EXACT_ARC] != 0.0)
-    return kicked(p, k, x, y, theta)
+def move(p, motion, pose, k, v_true, w_true, dt):
+    """The pose after step k from ``pose`` at the body speeds executed: the unicycle (2.50), by Euler or
+    the exact arc, then the kick if it falls on pose k + 1 (``motion``)."""
+    exact_arc, kick = motion
+    x, y, theta = unicycle_step(pose[0], pose[1], pose[2], v_true, w_true, dt, exact_arc)
+    return kicked(p, kick, k, x, y, theta)
 
 
 @jit_inline
-def kinematic_step(p, pose, k, v, w, dt):
-    """Step k of the plant with parameters p from its state, the pose, under the command (v, w): the
-    unicycle (2.50) on the executed speeds, then the kick if it falls on pose k + 1."""
+def kinematic_step(p, motion, pose, k, v, w, dt):
+    """Step k of the plant with parameters p (and their ``motion``) from its state, the pose, under the
+    command (v, w): the unicycle (2.50) on the executed speeds, then the kick if it falls on pose k + 1."""
     v_true, w_true = executed(p, v, w)
-    return move(p, pose, k, v_true, w_true, dt)
+    return move(p, motion, pose, k, v_true, w_true, dt)
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,7 @@ def step(p, state, k, v, w, dt):
     state[sig.V], state[sig.W], state[sig.WHEEL_LEFT], state[sig.WHEEL_RIGHT] = v_true, w_true, left, right
     state[sig.PEAK_WHEEL_SPEED] = max(abs(left), abs(right))
     state[sig.TIME_SATURATED] = dt if saturated else 0.0
-    state[0], state[1], state[2] = pose = kinematic.move(p, (state[0], state[1], state[2]), k, v_true, w_true, dt)
+    state[0], state[1], state[2] = pose = kinematic.move(p, kinematic.motion(p), (state[0], state[1], state[2]), k, v_true, w_true, dt)
     return pose
 
 

@@ -138,7 +138,7 @@ def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist
     """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
     block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
 
-    The world's variant (``cycle.variant``: plant kind, tails, faults) comes as constants (``_kernel``),
+    The world's variant (``cycle.variant``: plant kind, tails, faults, exact arc, kick) comes as constants (``_kernel``),
     and each half of a step is a loop over the lanes for the batch's law (``_commands``) and filter
     (``_filter_steps``), chosen before the loop: so a loop holds one law, one filter and one plant and no
     branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
@@ -251,13 +251,13 @@ def _kernel(V):
     """The compiled loop of one world variant: ``_block`` with it as constants, compiled (or loaded from the
     cache) on first use, so a process compiles only the loops it runs. It holds a loop over lanes for each
     law and each filter, chosen as a step starts (a kernel per law and filter would compile 12 times over)."""
-    key = (int(V[0]), bool(V[1]), bool(V[2]))
+    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]))
     if key not in _KERNELS:
-        PLANT, TAILS, FAULTS = key
+        PLANT, TAILS, FAULTS, ARC, KICK = key
 
         @numba.njit(nogil=True, cache=True, error_model="numpy")
         def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
-            _block((PLANT, TAILS, FAULTS), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
+            _block((PLANT, TAILS, FAULTS, ARC, KICK), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
 
         _KERNELS[key] = runs
     return _KERNELS[key]

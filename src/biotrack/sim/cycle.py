@@ -41,6 +41,7 @@ from ..noise.pcg64 import chisquare, run_state, standard_normal
 from ..noise.philox import normal_row, run_key
 from ..noise.streams import covariance_sqrt
 from ..plants import compiled as plants
+from ..plants import kinematic
 from ..plants.faults import ACTIVE, STUCK_SOURCE, fault_streams, inject
 from ..robot import body_error
 from ..specs import spec_of
@@ -66,15 +67,18 @@ class World(NamedTuple):
     measurements: int  # z_0 .. z_steps: the count of each kind of fault draw a run makes
 
 
-V_PLANT, V_TAILS, V_FAULTS = 0, 1, 2
-"""Slots of a world's variant (``variant``): the plant's kind, and whether heavy tails and sensor faults are on."""
+V_PLANT, V_TAILS, V_FAULTS, V_ARC, V_KICK = 0, 1, 2, 3, 4
+"""Slots of a world's variant (``variant``): the plant's kind, whether heavy tails and sensor faults are on,
+and the plant's ``kinematic.motion``: whether it integrates the exact arc and takes a kick."""
 
 
 @jit_inline
 def variant(W):
-    """What the world's step does, as a tuple (plant kind, tails on, faults on) the kernels branch on; a
-    compiled loop may give it as constants instead, so that a step compiles with its own branches alone."""
-    return (W.plant_kind, W.noise[PROCESS_DOF] > 0.0 or W.noise[MEASUREMENT_DOF] > 0.0, W.faults[ACTIVE] != 0.0)
+    """What the world's step does, as a tuple (plant kind, tails on, faults on, exact arc, kick) the kernels
+    branch on; a compiled loop may give it as constants instead, so that a step compiles with its own
+    branches alone."""
+    exact_arc, kick = kinematic.motion(W.plant) if W.plant_kind >= 0 else (False, False)  # else: no plant's parameters
+    return (W.plant_kind, W.noise[PROCESS_DOF] > 0.0 or W.noise[MEASUREMENT_DOF] > 0.0, W.faults[ACTIVE] != 0.0, exact_arc, kick)
 
 
 def world(sc, plant=None):
@@ -195,7 +199,7 @@ def sense(W, V, k, t_next, p, gens, held):
 def world_step(W, V, k, t_next, states, j, v, w, dt, lam, gens, held):
     """Step k of the world: the plant moves under (v, w) and takes the process noise lam; the sensor
     reads the new pose (``sense``). Returns (pose, z, fault flags, the next lam, gens, held)."""
-    p = _add_noise(plants.step(V[V_PLANT], W.plant, states, j, k, v, w, dt), lam)
+    p = _add_noise(plants.step(V[V_PLANT], (V[V_ARC], V[V_KICK]), W.plant, states, j, k, v, w, dt), lam)
     states[0, j], states[1, j], states[2, j] = p  # the process noise moves the plant's pose (3.13)
     z, flags, lam, gens, held = sense(W, V, k, t_next, p, gens, held)
     return p, z, flags, lam, gens, held
