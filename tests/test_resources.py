@@ -66,17 +66,22 @@ def test_streaming_needs_bytes_per_run_not_per_step():
 def test_too_large_a_run_is_refused_at_once_naming_t_dt_and_runs(monkeypatch):
     monkeypatch.setattr(resources, "available_memory", lambda: 8e9)  # as on an 8 GB machine, whatever this one has free
     sc = biotrack.load_scenario("line-noise", {"T": 1000.0, "dt": 1e-5})  # 1e8 steps: ~90 GB of histories
-    start = time.perf_counter()
     with pytest.raises(ResourceError) as info:
         check_memory(sc, 1, available=8e9)
     message = str(info.value)
     assert "T = 1000 s" in message and "dt = 1e-05 s" in message and "runs = 1" in message
     assert "biotrack.simulate_metrics" in message and "--metrics-only" in message
-    with pytest.raises(ResourceError):  # simulate and simulate_metrics check before allocating
-        simulate(sc, runs=10**6)
-    with pytest.raises(ResourceError, match="the metrics"):
-        simulate_metrics(sc, runs=resources.MAX_RUNS)
-    assert time.perf_counter() - start < 5
+
+    def refused():  # simulate and simulate_metrics check before allocating
+        with pytest.raises(ResourceError):
+            simulate(sc, runs=10**6)
+        with pytest.raises(ResourceError, match="the metrics"):
+            simulate_metrics(sc, runs=resources.MAX_RUNS)
+
+    refused()  # the first time compiles what the checks call (an empty kernel cache, a busy machine): not timed
+    start = time.perf_counter()
+    refused()
+    assert time.perf_counter() - start < 5  # refused before anything runs: 1e8 steps would take minutes
 
 
 def test_the_cli_refuses_with_one_line_and_exit_2():
