@@ -129,8 +129,9 @@ def motion(p):
 
 @jit_inline
 def kicked(p, kick, k, x, y, theta):
-    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it: with ``kick`` (``motion``)
-    computed at every step and chosen (no branch, so that a loop over lanes vectorises with it)."""
+    """The pose p_(k+1) = (x, y, theta), with the kick added if it falls on it. Without a ``kick``
+    (``motion``) nothing is computed; with one the kicked pose is computed at every step and chosen by
+    selects (no branch, so that a loop over lanes vectorises with it)."""
     if not kick:
         return x, y, theta
     s, c = vmath.sincos(theta)
