@@ -97,15 +97,20 @@ def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing staged left behind
 
 
-def test_an_interrupt_ends_the_worker_processes_at_once():
+def test_an_interrupt_ends_the_worker_processes_and_the_pool_threads_at_once():
+    """Nothing of the pool runs once the interrupt propagates: a pool thread still tearing down races
+    the interpreter's exit (concurrent.futures' atexit hook writes to a pipe that thread closes)."""
     import multiprocessing
+    import threading
 
     def stop(index, future):
         raise KeyboardInterrupt
 
     before = set(multiprocessing.active_children())  # any left by other tests are not this call's
+    threads = set(threading.enumerate())
     start = time.monotonic()
     with pytest.raises(KeyboardInterrupt):  # the first call returns at once; the others would sleep 60 s
         interrupts.run_in_processes(time.sleep, [(0,), (60,), (60,)], 2, stop)
     assert time.monotonic() - start < 30
     assert set(multiprocessing.active_children()) - before == set()
+    assert set(threading.enumerate()) - threads == set()

@@ -58,19 +58,24 @@ def _ignore_sigint():
 
 
 def _stop(pool):
-    """Cancel the queued work and end the workers now (they ignore SIGINT and would finish their task)."""
+    """Cancel the queued work and end the workers now (they ignore SIGINT and would finish their task),
+    then wait for the pool's own threads to finish tearing down: one still closing its pipes when the
+    interpreter exits races concurrent.futures' exit hook, which writes to them (EBADF, a traceback)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown() forgets them
+    manager = getattr(pool, "_executor_manager_thread", None)  # sees the workers gone, then closes all
     if hasattr(pool, "terminate_workers"):  # Python 3.14
         pool.terminate_workers()
-        return
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown() forgets them
-    for process in processes:
-        process.terminate()
-    pool.shutdown(wait=False, cancel_futures=True)
+    else:
+        for process in processes:
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:  # SIGTERM ends a worker at once; a worker held up past that is killed
         process.join(timeout=5.0)
         if process.is_alive():
             process.kill()
             process.join(timeout=5.0)
+    if manager is not None:
+        manager.join(timeout=10.0)
 
 
 def run_in_processes(fn, argsets, workers, on_done, context="spawn"):
