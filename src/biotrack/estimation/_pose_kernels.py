@@ -32,13 +32,14 @@ import numpy as np
 from numba import literal_unroll
 
 from .. import vmath
-from .._jit import jit, jit_inline
+from .._jit import jit, jit_inline, jit_piece
 from ..geometry import wrap_scalar
 from ..robot import euler_step, unicycle_step
 from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
 NO_FILTER, UKF, EKF = 0, 1, 2
-"""The kinds of filter ``predict`` and ``update`` run."""
+"""The kinds of filter ``predict``, ``update`` and ``fast_step`` run. Their code is inlined into each
+caller (``jit_piece``): a caller that passes the kind as a constant compiles that filter's kernels alone."""
 NO_WEIGHTS = ((0.0,) * 7, (0.0,) * 7, 1.0)
 """(Wm, Wc, scale) where no sigma points are drawn (the EKF, no filter)."""
 
@@ -388,7 +389,7 @@ def _times(a, c):
     return a[0] * c, a[1] * c, a[2] * c, a[3] * c, a[4] * c, a[5] * c
 
 
-@jit_inline
+@jit_piece
 def predict(kind, p, x, P, v, w, dt, q_scale=1.0):
     """The prediction of a filter of this ``kind`` and parameters p with the command (v, w) over dt; (x, P, status).
 
@@ -408,7 +409,7 @@ def _gates(p):
     return p[GATES], p[GATES + 1], p[GATES + 2], p[GATES + 3]
 
 
-@jit_inline
+@jit_piece
 def update(kind, p, x, P, z):
     """The correction of a filter of this ``kind`` and parameters p with the measured pose z; (x, P, status).
 
@@ -423,7 +424,7 @@ def update(kind, p, x, P, z):
     return x, P, USED if count == 3 else (PARTIAL if count > 0 else MISSING)
 
 
-@jit_inline
+@jit_piece
 def fast_step(kind, p, x, P, v, w, dt, z):
     """``predict`` then ``update`` with a whole measured pose z, in branch-free form, for a loop over lanes;
     returns (x, P, status, exact). Where ``exact`` is False the step needs what this form leaves out (a

@@ -89,10 +89,18 @@ def _start(W, V, words, run, states, j):
     return cycle.world_start(W, V, words, run, states, j)
 
 
-@jit
-def _estimate(kind, p, x, P, v, w, dt, z):
-    """``cycle.estimate``, for the rare lane ``pose.fast_step`` leaves out: compiled once, out of line."""
-    return cycle.estimate(kind, p, x, P, v, w, dt, z)
+def _out_of_line_estimate(kind):
+    """``cycle.estimate`` for a filter of this kind, for the rare lane ``pose.fast_step`` leaves out: compiled
+    once, out of line, with the kind as a constant (so with that filter's kernels alone)."""
+
+    @jit
+    def estimate(p, x, P, v, w, dt, z):
+        return cycle.estimate(kind, p, x, P, v, w, dt, z)
+
+    return estimate
+
+
+_estimate_none, _estimate_ukf, _estimate_ekf = (_out_of_line_estimate(kind) for kind in (NO_FILTER, UKF, EKF))
 
 
 @jit_piece
@@ -127,20 +135,27 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
         status_[j] = status | extra_[j]
     for j in range(lanes):
         if not exact_[j]:
-            x, P, status = _estimate(filter_kind, L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt, _get3(z_, j))
+            x, P = _get3(x_before, j), _get6(P_before, j)
+            if filter_kind == UKF:
+                x, P, status = _estimate_ukf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
+            elif filter_kind == EKF:
+                x, P, status = _estimate_ekf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
+            else:
+                x, P, status = _estimate_none(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
             _set3(x_, j, x)
             _set6(P_, j, P)
             status_[j] = status | extra_[j]
 
 
 @jit_piece
-def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
     """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
     block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
 
-    The world's variant (``cycle.variant``: plant kind, tails, faults, exact arc, kick) comes as constants (``_kernel``),
-    and each half of a step is a loop over the lanes for the batch's law (``_commands``) and filter
-    (``_filter_steps``), chosen before the loop: so a loop holds one law, one filter and one plant and no
+    The world's variant (``cycle.variant``: plant kind, tails, faults, exact arc, kick) and the filter's
+    kind come as constants (``_kernel``), and each half of a step is a loop over the lanes for the batch's
+    law (``_commands``, chosen as a step starts) and filter (``_filter_steps``): so a loop holds one law,
+    one filter and one plant and no
     branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
     taken lane by lane after it: a filter step ``pose.fast_step`` marks as not exact is taken again by
     ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a pose not whole). A
@@ -175,7 +190,7 @@ def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist
             cycle.put_gens(gens, j, g)
             keys[0, j], keys[1, j] = g[0][0], g[0][1]
             P, repaired = P0, 0
-            if L.filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
+            if filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
                 P, repaired = pose.checked_covariance(P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
@@ -233,9 +248,9 @@ def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist
                     v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
                     if law_h.shape[0]:
                         law_h[base + j, k] = law_s[j]
-            if L.filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
+            if filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
-            elif L.filter_kind == EKF:
+            elif filter_kind == EKF:
                 _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
             else:
                 _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
@@ -247,17 +262,18 @@ def _block(V, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist
 _KERNELS = {}
 
 
-def _kernel(V):
-    """The compiled loop of one world variant: ``_block`` with it as constants, compiled (or loaded from the
-    cache) on first use, so a process compiles only the loops it runs. It holds a loop over lanes for each
-    law and each filter, chosen as a step starts (a kernel per law and filter would compile 12 times over)."""
-    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]))
+def _kernel(V, filter_kind):
+    """The compiled loop of one world variant and filter: ``_block`` with them as constants, compiled (or
+    loaded from the cache) on first use, so a process compiles only the loops it runs and the filter's
+    kernels it uses. It holds a loop over lanes for each law, chosen as a step starts (the laws are a few
+    lines each; a kernel per law too would compile the whole loop four times over)."""
+    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]), int(filter_kind))
     if key not in _KERNELS:
-        PLANT, TAILS, FAULTS, ARC, KICK = key
+        PLANT, TAILS, FAULTS, ARC, KICK, FILTER = key
 
         @numba.njit(nogil=True, cache=True, error_model="numpy")
         def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
-            _block((PLANT, TAILS, FAULTS, ARC, KICK), lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
+            _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
 
         _KERNELS[key] = runs
     return _KERNELS[key]
@@ -354,6 +370,6 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         hist,
         out,
     )
-    runs = _kernel(cycle.variant(W))
+    runs = _kernel(cycle.variant(W), est.kind)
     _in_threads(n, lambda lo, hi: runs(LANES, lo, hi, *args))
     return (hist if record else None), out
