@@ -119,7 +119,31 @@ def cache_is_cold():
     except OSError:
         return True
 
-jit = numba.njit(cache=True, error_model="numpy")
+
+class _OneTypePerConstant(CPUDispatcher):
+    """A dispatcher that compiles a call with a constant argument (a slot index, a kind passed as a module
+    constant) for the constant's type, not for its value: numba would compile a specialisation for each
+    constant value a caller passes (``streaming._rms`` six times, once per slot). The code is the same:
+    where the function is inlined into its caller, LLVM still folds the constant."""
+
+    def get_call_template(self, args, kws):
+        return super().get_call_template(tuple(types.unliteral(a) for a in args), {k: types.unliteral(t) for k, t in kws.items()})
+
+
+def _compiler(**options):
+    """``numba.njit(cache=True, **options)`` with ``_OneTypePerConstant`` as its dispatcher."""
+
+    def decorate(fn):
+        if numba.config.DISABLE_JIT:
+            return fn
+        dispatcher = _OneTypePerConstant(fn, targetoptions={"nopython": True, **options})
+        dispatcher.enable_caching()
+        return dispatcher
+
+    return decorate
+
+
+jit = _compiler(error_model="numpy")
 """Compile a kernel (no Python objects inside, cached on disk between processes).
 
 Arithmetic follows IEEE 754 as numpy's does (x / 0 is inf or nan, not ZeroDivisionError): kernels
@@ -127,7 +151,7 @@ then have no hidden exception paths, which lets numba drop the reference countin
 passed into a per-step kernel (atomic operations that would otherwise dominate a compiled step).
 """
 
-jit_inline = numba.njit(cache=True, error_model="numpy", forceinline=True)
+jit_inline = _compiler(error_model="numpy", forceinline=True)
 """``jit`` for the per-step kernels of the compiled loop: inlined into each caller, so that a step of
 the loop is one function that LLVM optimises whole (no calls, tuples kept in registers, common terms
 computed once, a loop over lanes vectorised).

@@ -120,7 +120,8 @@ def seed_state(words, run, stream):
     n_key = n_run + (1 if stream > 0 else 0)
     # mix_entropy: hash the entropy (seed words, then the spawn key's) into a pool of four words
     entropy = np.empty(n_seed + n_key, dtype=np.uint64)
-    entropy[:n_seed] = words
+    for i in range(n_seed):  # not a slice assignment: its shape check compiles an error message's formatting
+        entropy[i] = words[i]
     entropy[n_seed] = run & _M32
     if n_run == 2:
         entropy[n_seed + 1] = run >> _S32

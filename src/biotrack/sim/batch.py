@@ -242,7 +242,8 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
                 for j in range(m):
                     streaming.add_plant(acc, j, states)
                     if L.record:
-                        signals_h[base + j, k, :] = states[signals.FIRST : signals.SIZE, j]
+                        for s in range(signals.SIZE - signals.FIRST):  # as pcg64.seed_state: no slice assignment
+                            signals_h[base + j, k, s] = states[signals.FIRST + s, j]
             if L.record:
                 for j in range(m):
                     v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
