@@ -156,3 +156,18 @@ def test_no_finite_component_is_predict_only_and_without_a_filter_the_finite_one
     assert pose.update(pose.NO_FILTER, p, x, P, (1.5, np.nan, -0.25)) == ((1.5, 2.0, -0.25), P, PARTIAL)
     assert pose.update(pose.NO_FILTER, p, x, P, (1.5, 2.5, -0.25)) == ((1.5, 2.5, -0.25), P, USED)
     assert pose.update(pose.NO_FILTER, p, x, P, (np.nan,) * 3) == (x, P, MISSING)
+
+
+_COMPONENT = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([np.nan, np.inf, -np.inf]))
+
+
+@given(st.tuples(_COMPONENT, _COMPONENT, _COMPONENT), st.tuples(*[st.floats(-1e3, 1e3)] * 3))
+def test_no_filters_update_is_the_general_hold_unmeasured(z, x):
+    """The pose kernels' update without a filter is the tuple twin of ``base.hold_unmeasured``: the same
+    estimate and status for every mask of missing components."""
+    from biotrack.estimation.base import hold_unmeasured
+
+    P = pose.sym6(np.eye(3))
+    x_pose, P_pose, status_pose = pose.update(pose.NO_FILTER, pose.filter_params(), x, P, z)
+    x_gen, status_gen = hold_unmeasured(np.array(x), np.array(z))
+    assert np.array_equal(x_pose, x_gen) and P_pose == P and status_pose == status_gen
