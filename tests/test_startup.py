@@ -124,3 +124,30 @@ def test_the_folders_of_old_source_states_are_removed_in_time(tmp_path):
     assert _jit.KEEP_CACHES == 4
     assert left == sorted([Path(current).name, "other", "kernels-of-another-tool"] + [f.name for f in recent] + [old[0].name])
     assert now - Path(current).stat().st_mtime < 600
+
+
+def test_a_kernel_called_with_constants_compiles_once_for_their_type_not_per_value():
+    from biotrack.sim import streaming
+
+    @numba.njit
+    def caller(acc):  # two module constants, as the compiled loop passes its slots
+        return streaming._rms(acc, streaming._TRACK, 0) + streaming._rms(acc, streaming._EST, 0)
+
+    assert caller(np.ones((streaming.SLOTS, 1))) == 2.0
+    assert len(streaming._rms.signatures) == 1
+    assert not any(isinstance(t, numba.types.Literal) for t in streaming._rms.signatures[0])
+
+
+def test_a_run_compiles_its_own_filters_kernels_alone(tmp_path):
+    """In an empty cache, a run without a filter compiles no UKF or EKF kernel and no covariance repair."""
+    compiled = _child(
+        "import json, biotrack\n"
+        "from biotrack.estimation import _pose_kernels as pose, health\n"
+        "from biotrack.control import compiled as laws\n"
+        "biotrack.simulate_metrics(biotrack.load_scenario('line-4', {'T': 0.1}), runs=2)\n"
+        "kernels = {'ukf': pose.pose_ukf_predict, 'ekf': pose.pose_ekf_predict, 'kalman': pose.pose_kalman_update,\n"
+        "           'repair': health.repair_covariance, 'law': laws.law}\n"
+        "print(json.dumps({name: len(k.signatures) for name, k in kernels.items()}))",
+        NUMBA_CACHE_DIR=str(tmp_path),
+    )
+    assert compiled == {"ukf": 0, "ekf": 0, "kalman": 0, "repair": 0, "law": 1}

@@ -155,8 +155,7 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     The world's variant (``cycle.variant``: plant kind, tails, faults, exact arc, kick) and the filter's
     kind come as constants (``_kernel``), and each half of a step is a loop over the lanes for the batch's
     law (``_commands``, chosen as a step starts) and filter (``_filter_steps``): so a loop holds one law,
-    one filter and one plant and no
-    branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
+    one filter and one plant and no branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
     taken lane by lane after it: a filter step ``pose.fast_step`` marks as not exact is taken again by
     ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a pose not whole). A
     block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``) comes as an
