@@ -19,9 +19,12 @@ from pathlib import Path
 
 import numba
 from numba import types
-from numba.core import caching, typeinfer
+from numba.core import caching, ir, ir_utils, typeinfer
+from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numba.core.compiler_lock import global_compiler_lock
+from numba.core.compiler_machinery import FunctionPass, register_pass
 from numba.core.registry import CPUDispatcher
+from numba.core.untyped_passes import InlineInlinables
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -238,3 +241,52 @@ jit_piece = numba.njit(error_model="numpy", inline="always")
 the batch loop, the filter's step taken out of line): numba inlines its code into each caller, so it is
 not also compiled, optimised and linked on its own (LLVM optimises every function a kernel links once
 more inside it, so each level of functions compiled on their own costs the whole of what is below it)."""
+
+
+@register_pass(mutates_CFG=False, analysis_only=False)
+class _FoldConstantItems(FunctionPass):
+    """Replace an item taken at a constant index from a tuple of constants by the constant itself, so that
+    numba's dead-branch pruning (which follows a value back to a constant, never through a tuple) can
+    take out the branches on it: a kernel's variant built from constants (``sim.batch._kernel``) then
+    compiles its own branches alone."""
+
+    _name = "biotrack_fold_constant_items"
+
+    def __init__(self):
+        FunctionPass.__init__(self)
+
+    def run_pass(self, state):
+        func_ir, folded = state.func_ir, False
+        for block in func_ir.blocks.values():
+            for stmt in block.body:
+                expr = stmt.value if isinstance(stmt, ir.Assign) else None
+                if not (isinstance(expr, ir.Expr) and expr.op in ("static_getitem", "getitem")):
+                    continue
+                index = expr.index if expr.op == "static_getitem" else ir_utils.guard(ir_utils.find_const, func_ir, expr.index)
+                items = ir_utils.guard(ir_utils.get_definition, func_ir, expr.value)
+                if not (isinstance(index, int) and isinstance(items, ir.Expr) and items.op == "build_tuple" and 0 <= index < len(items.items)):
+                    continue
+                try:
+                    value = ir_utils.find_const(func_ir, items.items[index])
+                except ir_utils.GuardException:
+                    continue
+                stmt.value = ir.Const(value, expr.loc)
+                folded = True
+        if folded:
+            func_ir._definitions = ir_utils.build_definitions(func_ir.blocks)
+        return folded
+
+
+class _VariantCompiler(CompilerBase):
+    """numba's pipeline with ``_FoldConstantItems`` after it inlines the pieces (before it prunes again)."""
+
+    def define_pipelines(self):
+        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        pm.add_pass_after(_FoldConstantItems, InlineInlinables)
+        pm.finalize()
+        return [pm]
+
+
+jit_variant = numba.njit(cache=True, error_model="numpy", nogil=True, pipeline_class=_VariantCompiler)
+"""``jit`` for a kernel of one variant given as a tuple of constants (the batch loop): what its inlined
+pieces (``jit_piece``) do on another variant is not compiled at all."""

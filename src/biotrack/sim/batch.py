@@ -13,11 +13,10 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from .. import vmath
-from .._jit import jit, jit_inline, jit_piece
+from .._jit import jit, jit_inline, jit_piece, jit_variant
 from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
 from ..control.limits import sane_command
@@ -83,9 +82,9 @@ def _set6(a, j, t):
     a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j] = t
 
 
-@jit
+@jit_piece
 def _start(W, V, words, run, states, j):
-    """``cycle.world_start``, once a run: compiled once, out of the loops over lanes."""
+    """``cycle.world_start``, once a run: in the kernel, where the variant is constant."""
     return cycle.world_start(W, V, words, run, states, j)
 
 
@@ -271,7 +270,7 @@ def _kernel(V, filter_kind):
     if key not in _KERNELS:
         PLANT, TAILS, FAULTS, ARC, KICK, FILTER = key
 
-        @numba.njit(nogil=True, cache=True, error_model="numpy")
+        @jit_variant
         def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
             _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
 

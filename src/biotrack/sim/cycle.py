@@ -109,7 +109,7 @@ def _tail_scale(g, dof):
     return math.sqrt((dof - 2.0) / c), g
 
 
-@jit_inline
+@jit_piece
 def _draw(n, V, gens, row):
     """Row ``row`` of the run's draws (``noise.philox``): process noise lambda (3), then measurement noise
     mu (3), scaled by the square roots of Q and R, each heavy-tailed when its degrees of freedom are given."""
@@ -143,7 +143,7 @@ def start_pose(W, words, run):
     return x, y, theta
 
 
-@jit_inline
+@jit_piece
 def first_reading(W, V, words, run, p):
     """The sensor's first reading z_0 of the pose p (no fault touches it: it starts the filter) and the
     filter's first estimate (z_0, off by ``estimate_offset``).
@@ -154,14 +154,17 @@ def first_reading(W, V, words, run, p):
     n = W.noise
     k0, k1 = run_key(words, run)
     g = (k0, k1, k0, k1)  # the Gaussian stream's key (a generator's four words, as the tails' streams)
-    g_process = run_state(words, run, PROCESS_TAIL_STREAM) if n[PROCESS_DOF] > 0.0 else g
-    g_measurement = run_state(words, run, MEASUREMENT_TAIL_STREAM) if n[MEASUREMENT_DOF] > 0.0 else g
+    g_process = g_measurement = g
+    if V[V_TAILS] and n[PROCESS_DOF] > 0.0:
+        g_process = run_state(words, run, PROCESS_TAIL_STREAM)
+    if V[V_TAILS] and n[MEASUREMENT_DOF] > 0.0:
+        g_measurement = run_state(words, run, MEASUREMENT_TAIL_STREAM)
     faults = (g, g, g)
-    if W.faults[ACTIVE] != 0.0:
+    if V[V_FAULTS]:
         faults = fault_streams(words, run, W.measurements)
     lam, mu, gens = _draw(n, V, (g, g_process, g_measurement, faults), 0)
     z = _add_noise(p, mu)
-    if W.faults[ACTIVE] != 0.0:  # the faults' draws of measurement 0, which they leave alone
+    if V[V_FAULTS]:  # the faults' draws of measurement 0, which they leave alone
         _, _, faults = inject(W.faults, -math.inf, z, mu, gens[3], z)
         gens = (gens[0], gens[1], gens[2], faults)
     x0 = z
@@ -179,7 +182,7 @@ def world_start(W, V, words, run, states, j):
     return p, z, x0, lam, gens, held
 
 
-@jit_inline
+@jit_piece
 def sense(W, V, k, t_next, p, gens, held):
     """The sensor's reading of pose p at step k + 1 (time t_next) with the run's next draws and the
     faults. Returns (z, fault flags, the next process noise lam, gens, held)."""
@@ -195,7 +198,7 @@ def sense(W, V, k, t_next, p, gens, held):
     return z, flags, lam, gens, held
 
 
-@jit_inline
+@jit_piece
 def world_step(W, V, k, t_next, states, j, v, w, dt, lam, gens, held):
     """Step k of the world: the plant moves under (v, w) and takes the process noise lam; the sensor
     reads the new pose (``sense``). Returns (pose, z, fault flags, the next lam, gens, held)."""
