@@ -138,16 +138,20 @@ def test_a_kernel_called_with_constants_compiles_once_for_their_type_not_per_val
     assert not any(isinstance(t, numba.types.Literal) for t in streaming._rms.signatures[0])
 
 
-def test_a_run_compiles_its_own_filters_kernels_alone(tmp_path):
-    """In an empty cache, a run without a filter compiles no UKF or EKF kernel and no covariance repair."""
+def test_a_run_compiles_its_own_filters_and_plants_kernels_alone(tmp_path):
+    """In an empty cache, a kinematic run without a filter, tails or faults compiles no UKF or EKF kernel,
+    no covariance repair, no other plant, no fault injection and no heavy tails."""
     compiled = _child(
         "import json, biotrack\n"
         "from biotrack.estimation import _pose_kernels as pose, health\n"
         "from biotrack.control import compiled as laws\n"
+        "from biotrack.plants import dynamic, faults, limited\n"
+        "from biotrack.noise import pcg64\n"
         "biotrack.simulate_metrics(biotrack.load_scenario('line-4', {'T': 0.1}), runs=2)\n"
         "kernels = {'ukf': pose.pose_ukf_predict, 'ekf': pose.pose_ekf_predict, 'kalman': pose.pose_kalman_update,\n"
-        "           'repair': health.repair_covariance, 'law': laws.law}\n"
+        "           'repair': health.repair_covariance, 'limited': limited.step, 'dynamic': dynamic.step,\n"
+        "           'faults': faults.inject, 'tails': pcg64.chisquare, 'law': laws.law}\n"
         "print(json.dumps({name: len(k.signatures) for name, k in kernels.items()}))",
         NUMBA_CACHE_DIR=str(tmp_path),
     )
-    assert compiled == {"ukf": 0, "ekf": 0, "kalman": 0, "repair": 0, "law": 1}
+    assert compiled == {"ukf": 0, "ekf": 0, "kalman": 0, "repair": 0, "limited": 0, "dynamic": 0, "faults": 0, "tails": 0, "law": 1}
