@@ -82,12 +82,6 @@ def _set6(a, j, t):
     a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j] = t
 
 
-@jit_piece
-def _start(W, V, words, run, states, j):
-    """``cycle.world_start``, once a run: in the kernel, where the variant is constant."""
-    return cycle.world_start(W, V, words, run, states, j)
-
-
 def _out_of_line_estimate(kind):
     """``cycle.estimate`` for a filter of this kind, for the rare lane ``pose.fast_step`` leaves out: compiled
     once, out of line, with the kind as a constant (so with that filter's kernels alone)."""
@@ -154,12 +148,12 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     The world's variant (``cycle.variant``: plant kind, tails, faults, exact arc, kick) and the filter's
     kind come as constants (``_kernel``), and each half of a step is a loop over the lanes for the batch's
     law (``_commands``, chosen as a step starts) and filter (``_filter_steps``): so a loop holds one law,
-    one filter and one plant and no branch LLVM cannot turn into selects, and it runs in SIMD lanes. What the lanes' form leaves out is
-    taken lane by lane after it: a filter step ``pose.fast_step`` marks as not exact is taken again by
-    ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a pose not whole). A
-    block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``) comes as an
-    argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and does not
-    vectorise the unrolled copies.
+    one filter and one plant and no branch LLVM cannot turn into selects, and it runs in SIMD lanes. What
+    the lanes' form leaves out is taken lane by lane after it: a filter step ``pose.fast_step`` marks as not
+    exact is taken again by ``cycle.estimate`` (a covariance repaired, the UKF's sigma-point update, a pose
+    not whole). A block's last lanes past hi repeat its last run and are dropped. ``lanes`` (``LANES``)
+    comes as an argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and
+    does not vectorise the unrolled copies.
     """
     pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h = hist
     B = LANES  # the arrays' rows: a constant length, so that LLVM knows rows apart
@@ -179,7 +173,7 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     for base in range(lo, hi, lanes):
         m = min(lanes, hi - base)
         for j in range(lanes):
-            p, z, x, lam, g, held = _start(W, V, words, run_ids[base + min(j, m - 1)], states, j)
+            p, z, x, lam, g, held = cycle.world_start(W, V, words, run_ids[base + min(j, m - 1)], states, j)
             _set3(p_, j, p)
             _set3(z_, j, z)
             _set3(x_, j, x)
