@@ -25,6 +25,7 @@ from numba.core.compiler_lock import global_compiler_lock
 from numba.core.compiler_machinery import FunctionPass, register_pass
 from numba.core.registry import CPUDispatcher
 from numba.core.untyped_passes import InlineInlinables
+from numba.extending import intrinsic
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -290,3 +291,54 @@ class _VariantCompiler(CompilerBase):
 jit_variant = numba.njit(cache=True, error_model="numpy", nogil=True, pipeline_class=_VariantCompiler)
 """``jit`` for a kernel of one variant given as a tuple of constants (the batch loop): what its inlined
 pieces (``jit_piece``) do on another variant is not compiled at all."""
+
+
+# ---- for the batch loop's kernel: code generation numba leaves to its defaults ----------------------
+
+
+@intrinsic
+def prefer_wide_vectors(typingctx):
+    """Let LLVM vectorise the calling function with 512-bit registers where the CPU has them.
+
+    LLVM's default on CPUs with AVX-512 is 256-bit vectors (the "prefer-256-bit" tuning): the batch
+    loop, which is arithmetic on 16 lanes of doubles and nothing else, runs about 1.2x faster with 8
+    lanes a register. The function attribute is clang's ``-mprefer-vector-width=512``, for this one
+    function (numba's ``NUMBA_CPU_FEATURES`` would change it for every kernel of the process); on a CPU
+    without AVX-512 it changes nothing."""
+
+    def codegen(context, builder, signature, args):
+        set.add(builder.function.attributes, '"prefer-vector-width"="512"')  # a string attribute: llvmlite lists only keywords
+        return context.get_dummy_value()
+
+    return types.none(), codegen
+
+
+@intrinsic
+def borrowed(typingctx, a):
+    """A view of the array a that numba does not reference-count (its owner pointer is null).
+
+    numba counts references to an array each time it is bound to a new name, as when a piece of code
+    that takes it is inlined (``jit_piece``): an atomic increment and decrement, a few per step of the
+    batch loop for each array it passes, which cost more than the step's arithmetic on a lane. A
+    borrowed view is valid while its owner lives: the caller holds the owner until the last use of the
+    view (``keep_alive``)."""
+    if not isinstance(a, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        view = context.make_array(a)(context, builder, value=args[0])
+        view.meminfo = context.get_constant_null(types.MemInfoPointer(a.dtype))
+        return view._getvalue()
+
+    return a(a), codegen
+
+
+@intrinsic
+def keep_alive(typingctx, owners):
+    """A use of ``owners`` that does nothing: called after the last use of their ``borrowed`` views, it
+    keeps numba from releasing them sooner."""
+
+    def codegen(context, builder, signature, args):
+        return context.get_dummy_value()
+
+    return types.none(owners), codegen

@@ -22,9 +22,9 @@ POSE_ANGLES = np.array([False, False, True])
 def wrap_scalar(a):
     """One angle wrapped into (-pi, pi]; an angle already there is returned as it is.
 
-    Whole turns come off without fmod's division; every case is computed and one chosen (selects, no
-    branch), so that a loop over lanes vectorises with it."""
-    r = a - TWO_PI * np.floor((a + math.pi) / TWO_PI)  # in [-pi, pi) but for rounding
+    Whole turns come off by the nearest whole number of turns (a multiplication, no division); every
+    case is computed and one chosen (selects, no branch), so that a loop over lanes vectorises with it."""
+    r = a - TWO_PI * np.rint(a * (1.0 / TWO_PI))  # in [-pi, pi] but for rounding
     r = vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
     return vmath.select((-math.pi < a) & (a <= math.pi), a, r)
 

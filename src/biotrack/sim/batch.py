@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import vmath
-from .._jit import jit, jit_inline, jit_piece, jit_variant
+from .._jit import borrowed, jit, jit_inline, jit_piece, jit_variant, keep_alive, prefer_wide_vectors
 from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
 from ..control.limits import sane_command
@@ -169,6 +169,12 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     gens = np.empty((B, 6, 4), dtype=np.uint64)  # a run's generators: the tails' and the faults' streams used
     states = np.empty((W.state_size, B))
     acc = np.empty((streaming.SLOTS, B))
+    # the loop works on borrowed views (no atomic reference counts as they pass into the pieces), the owners kept to the end
+    owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc)
+    p_, z_, x_, lam_, held_, P_ = borrowed(p_), borrowed(z_), borrowed(x_), borrowed(lam_), borrowed(held_), borrowed(P_)
+    x_before, P_before, law_s, v_, w_ = borrowed(x_before), borrowed(P_before), borrowed(law_s), borrowed(v_), borrowed(w_)
+    status_, extra_, flags_, stopped_, exact_ = borrowed(status_), borrowed(extra_), borrowed(flags_), borrowed(stopped_), borrowed(exact_)
+    keys, gens, states, acc = borrowed(keys), borrowed(gens), borrowed(states), borrowed(acc)
     draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
     for base in range(lo, hi, lanes):
         m = min(lanes, hi - base)
@@ -250,6 +256,7 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
             extra_[:] = 0
         for j in range(m):
             streaming.end(acc, j, _get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
+    keep_alive(owners)
 
 
 _KERNELS = {}
@@ -266,6 +273,7 @@ def _kernel(V, filter_kind):
 
         @jit_variant
         def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+            prefer_wide_vectors()
             _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
 
         _KERNELS[key] = runs
