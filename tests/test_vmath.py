@@ -202,6 +202,73 @@ def test_sincos_is_sin_and_cos():
     np.testing.assert_array_equal(c, FUNCTIONS["cos"][0](x))
 
 
+@numba.njit(error_model="numpy")
+def _sincos_turns(t):
+    s = np.empty_like(t)
+    c = np.empty_like(t)
+    for i in range(t.size):
+        s[i], c[i] = vmath.sincos_turns(t[i])
+    return s, c
+
+
+@numba.njit(error_model="numpy")
+def _sincos_small(a):
+    s = np.empty_like(a)
+    c = np.empty_like(a)
+    for i in range(a.size):
+        s[i], c[i] = vmath.sincos_small(a[i])
+    return s, c
+
+
+def _sincos_turns_reference(t):
+    """sin and cos of 2 pi t in extended precision: quarter turns off exactly in doubles (4t - k), the rest
+    as a long double (numpy's sin(2 pi t) rounds 2 pi t first, which is off by many ulp near the zeros)."""
+    q = 4.0 * np.where(np.abs(t) <= 0.5, t, t - np.rint(t))  # whole turns off (exact)
+    k = np.rint(q)
+    f = (q - k).astype(np.longdouble) * np.longdouble("1.57079632679489661923132169163975144")
+    ks, kc = np.sin(f).astype(float), np.cos(f).astype(float)
+    m = np.mod(k, 4)
+    quarters = [m == 0, m == 1, m == 2, m == 3]
+    return np.select(quarters, [ks, kc, -ks, -kc]), np.select(quarters, [kc, -ks, -kc, ks])
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="the reference needs x87 long doubles (64-bit mantissa)")
+@pytest.mark.parametrize(
+    ("label", "draw"),
+    [
+        ("(0, 1)", lambda rng: rng.random(N)),
+        ("[-1e6, 1e6]", uniform(-1e6, 1e6)),
+        ("near every eighth of a turn", lambda rng: np.repeat(np.arange(-8, 17) / 8, 4000) + rng.uniform(-1e-9, 1e-9, 25 * 4000)),
+        ("tiny |t|", log_uniform(TINY, 1e-3, signed=True)),
+        ("all finite, uniform in bits", all_bits()),
+    ],
+)
+def test_sincos_turns_is_within_1_ulp_of_sin_and_cos_of_2_pi_t(label, draw):
+    t = draw(_rng("turns" + label))
+    s, c = _sincos_turns(t)
+    want_s, want_c = _sincos_turns_reference(t)
+    assert_close("sincos_turns sin", t, s, want_s, 1)
+    assert_close("sincos_turns cos", t, c, want_c, 1)
+
+
+def test_sincos_turns_specials():
+    s, c = _sincos_turns(np.array([0.0, -0.0, 0.25, 0.5, 1.0, 2.0**60, np.inf, -np.inf, np.nan]))
+    assert list(s[:6]) == [0.0, -0.0, 1.0, 0.0, 0.0, 0.0] and np.signbit(s[1])
+    assert list(c[:6]) == [1.0, 1.0, 0.0, -1.0, 1.0, 1.0]
+    assert np.isnan(s[6:]).all() and np.isnan(c[6:]).all()
+
+
+def test_sincos_small_is_sincos_bit_for_bit_below_its_bound():
+    rng = _rng("small")
+    x = np.concatenate([rng.uniform(-vmath.SMALL_ANGLE, vmath.SMALL_ANGLE, N), log_uniform(TINY, vmath.SMALL_ANGLE, signed=True)(rng),
+                        [0.0, -0.0, vmath.SMALL_ANGLE, -vmath.SMALL_ANGLE]])
+    s, c = _sincos_small(x)
+    s_full, c_full = _sincos(x)
+    np.testing.assert_array_equal(s, s_full)
+    np.testing.assert_array_equal(c, c_full)
+    assert np.array_equal(np.signbit(s), np.signbit(s_full))
+
+
 def test_trig_near_multiples_of_pi_over_2():
     """The reduction's hard cases: the doubles nearest k pi/2 (and their neighbours), up to k = 2^20."""
     rng = _rng("multiples")
@@ -332,7 +399,10 @@ def test_the_detector_sees_a_libm_call():
 
 
 @needs_avx
-@pytest.mark.parametrize(("name", "nargs"), [("sin", 1), ("cos", 1), ("sincos", 3), ("atan", 1), ("atan2", 2), ("log", 1), ("exp", 1)])
+@pytest.mark.parametrize(
+    ("name", "nargs"),
+    [("sin", 1), ("cos", 1), ("sincos", 3), ("sincos_turns", 3), ("sincos_small", 3), ("atan", 1), ("atan2", 2), ("log", 1), ("exp", 1)],
+)
 def test_vectorises(name, nargs):
     asm = _lanes_asm(getattr(vmath, name), nargs)
     assert PACKED.search(asm), f"{name}: no packed double arithmetic on ymm/zmm registers"

@@ -46,7 +46,7 @@ from numba.extending import intrinsic
 
 from biotrack._jit import jit_inline
 
-__all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos"]
+__all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos", "sincos_small"]
 
 
 @intrinsic
@@ -189,15 +189,48 @@ def _quadrant(fn):
 
 
 @jit_inline
-def sincos(x):
-    """(sin(x), cos(x)) from one reduction, float64 -> (float64, float64)."""
-    fn, y0, y1 = _reduce(x)
+def _in_quadrant(fn, ks, kc):
+    """(sin, cos) of k pi/2 + y from ks, kc = sin(y), cos(y), for k = fn an integer."""
     odd, neg = _quadrant(fn)
-    ks = _kernel_sin(y0, y1)
-    kc = _kernel_cos(y0, y1)
     s = kc if odd != 0.0 else ks
     c = ks if odd != 0.0 else kc
     return (-s if neg != 0.0 else s), (-c if odd != neg else c)
+
+
+@jit_inline
+def sincos(x):
+    """(sin(x), cos(x)) from one reduction, float64 -> (float64, float64)."""
+    fn, y0, y1 = _reduce(x)
+    return _in_quadrant(fn, _kernel_sin(y0, y1), _kernel_cos(y0, y1))
+
+
+_PIO2_HI = 1.57079632679489655800e00  # pi/2 rounded to a double
+_PIO2_LO = 6.12323399573676603587e-17  # pi/2 - _PIO2_HI
+
+
+@jit_inline
+def sincos_turns(t):
+    """(sin(2 pi t), cos(2 pi t)), the angle given in turns (a Box-Muller transform's, ``noise.philox``).
+
+    Whole quarter turns come off exactly (f = 4t - k, for every finite t), so the polynomials see
+    f pi/2 in [-pi/4, pi/4] rounded once, and 2 pi t itself is never rounded (sincos(2 pi t) is off by
+    up to 4e-16 in the angle, so by many ulp near the zeros of sin and cos)."""
+    q = 4.0 * (t if abs(t) <= 0.5 else t - np.rint(t))  # whole turns off first, exactly (4t may overflow)
+    fn = np.rint(q) + 0.0
+    f = q - fn
+    y0 = f * _PIO2_HI
+    return _in_quadrant(fn, _kernel_sin(y0, f * _PIO2_LO), _kernel_cos(y0, f * _PIO2_LO))
+
+
+SMALL_ANGLE = 0.78
+"""Largest |x| for ``sincos_small``: below pi/4, where ``sincos``'s reduction leaves x as it is."""
+
+
+@jit_inline
+def sincos_small(x):
+    """(sin(x), cos(x)) for |x| <= ``SMALL_ANGLE``, with no reduction: ``sincos``'s numbers there, bit for
+    bit (its reduction gives k = 0 and x itself); beyond it, meaningless (the caller checks |x|)."""
+    return _kernel_sin(x, 0.0), _kernel_cos(x, 0.0)
 
 
 @jit_inline

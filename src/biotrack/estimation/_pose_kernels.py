@@ -129,15 +129,23 @@ def checked_covariance(P):
 
 
 @jit_inline
-def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
+def _moved_pair(x, l0, l1, l2, c, s, v, w, dt, small):
     """f at the points x + l and x - l (l a column of L) from cos and sin of the heading c, s.
 
-    cos and sin of theta +- l2 come from the angle-sum identities, so the 7 points need 4 sincos.
+    cos and sin of theta +- l2 come from the angle-sum identities, so the 7 points need 4 sincos; with
+    ``small`` (|l2| <= ``vmath.SMALL_ANGLE``, the caller's to know) those of l2 take no reduction.
     """
-    sl, cl = vmath.sincos(l2)
+    sl, cl = vmath.sincos_small(l2) if small else vmath.sincos(l2)
     plus = euler_step(x[0] + l0, x[1] + l1, x[2] + l2, c * cl - s * sl, s * cl + c * sl, v, w, dt)
     minus = euler_step(x[0] - l0, x[1] - l1, x[2] - l2, c * cl + s * sl, s * cl - c * sl, v, w, dt)
     return plus, minus
+
+
+@jit_inline
+def small_spread(P, scale):
+    """True when every heading offset of the sigma points of P, |L_2k| <= sqrt(scale P_thth), is at most
+    ``vmath.SMALL_ANGLE`` (the squares of row 2 of L = chol(scale P) sum to scale P_thth)."""
+    return scale * P[5] <= vmath.SMALL_ANGLE * vmath.SMALL_ANGLE
 
 
 @jit_inline
@@ -149,18 +157,19 @@ def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
 
 
 @jit_inline
-def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale):
+def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, small=False):
     """The UKF's predicted (x, P), P not yet checked.
 
     The sigma points x, x + L_k, x - L_k (L = chol(scale P), 2.33-2.37) each moved by f (2.39); the
     mean is their weighted (circular, for the heading) mean (2.40), the covariance Q plus the
-    weighted outer products of the residuals (2.41).
+    weighted outer products of the residuals (2.41). ``small``: the caller knows the points' heading
+    offsets small (``small_spread``), so their sin and cos take no reduction (the same numbers).
     """
     l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
     s, c = vmath.sincos(x[2])
-    y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt)
-    y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt)
-    y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt)
+    y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt, small)
+    y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt, small)
+    y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt, small)
     Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)
     m = _mean(Y, Wm)
     c00, c01, c02, c11, c12, c22 = Q
@@ -429,13 +438,14 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     """``predict`` then ``update`` with a whole measured pose z, in branch-free form, for a loop over lanes;
     returns (x, P, status, exact). Where ``exact`` is False the step needs what this form leaves out (a
     covariance to repair, the UKF's sigma-point form of the update, a pose not whole) and the caller
-    takes the step again by ``predict`` and ``update``; elsewhere the numbers are theirs to the bit."""
+    takes the step again by ``predict`` and ``update``; elsewhere the numbers are theirs to the bit.
+    (The UKF's sigma points of a P whose heading spread is not ``small_spread`` are also left out.)"""
     whole = _finite(z)[1] == 3
     if kind == NO_FILTER:
         return z, P, USED, whole
     if kind == UKF:
-        x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE])
-        shortcut = p[SCALE] * P1[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD
+        x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE], True)
+        shortcut = small_spread(P, p[SCALE]) & (p[SCALE] * P1[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD)
     else:
         x1, P1 = _ekf_moved(x, P, v, w, dt, _six(p, Q6))
         shortcut = True
