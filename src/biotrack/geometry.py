@@ -19,14 +19,27 @@ POSE_ANGLES = np.array([False, False, True])
 
 
 @jit_inline
-def wrap_scalar(a):
-    """One angle wrapped into (-pi, pi]; an angle already there is returned as it is.
+def _into_range(r):
+    """r, within a turn of (-pi, pi], moved into it by a whole turn (exact: r and 2 pi within a factor 2)."""
+    return vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
 
-    Whole turns come off by the nearest whole number of turns (a multiplication, no division); every
-    case is computed and one chosen (selects, no branch), so that a loop over lanes vectorises with it."""
-    r = a - TWO_PI * np.rint(a * (1.0 / TWO_PI))  # in [-pi, pi] but for rounding
-    r = vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
-    return vmath.select((-math.pi < a) & (a <= math.pi), a, r)
+
+@jit_inline
+def wrap_scalar(a):
+    """One angle wrapped into (-pi, pi]; an angle already there is returned as it is, bit for bit.
+
+    The nearest whole number of turns comes off (a multiplication, no division), then a turn more either
+    way for what rounding left outside; every case is computed and one chosen (selects, no branch), so
+    that a loop over lanes vectorises with it. An angle in (-pi, pi] loses 0 turns (+0: -0.0 stays -0.0),
+    or at |a| ~ pi, where a / 2 pi rounds to a half, one turn that the exact a -+ 2 pi gives back."""
+    return _into_range(a - TWO_PI * (np.rint(a * (1.0 / TWO_PI)) + 0.0))
+
+
+@jit_inline
+def wrap_difference(a, b):
+    """``wrap_scalar(a - b)`` of two angles a, b in (-pi, pi], bit for bit: their difference is within a
+    turn of the range, so it needs no count of turns (the UKF's heading residuals of wrapped points)."""
+    return _into_range(a - b)
 
 
 @jit

@@ -33,7 +33,7 @@ from numba import literal_unroll
 
 from .. import vmath
 from .._jit import jit, jit_inline, jit_piece
-from ..geometry import wrap_scalar
+from ..geometry import wrap_difference, wrap_scalar
 from ..robot import euler_step, unicycle_step
 from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
@@ -86,14 +86,15 @@ def pose_sigma_points(x, P, scale):
 
 
 @jit_inline
-def _mean(Y, Wm):
-    """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on the circle."""
+def _mean(Y, Wm, wrapped=False):
+    """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on
+    the circle; ``wrapped``: the points' headings are in (-pi, pi] (their residuals ``wrap_difference``)."""
     r0, r1, r2 = Y[0]
     s0 = s1 = s2 = 0.0
     for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
         s0 += Wm[i] * (Y[i][0] - r0)
         s1 += Wm[i] * (Y[i][1] - r1)
-        s2 += Wm[i] * wrap_scalar(Y[i][2] - r2)
+        s2 += Wm[i] * (wrap_difference(Y[i][2], r2) if wrapped else wrap_scalar(Y[i][2] - r2))
     return r0 + s0, r1 + s1, wrap_scalar(r2 + s2)
 
 
@@ -170,13 +171,13 @@ def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, small=False):
     y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt, small)
     y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt, small)
     y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt, small)
-    Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)
-    m = _mean(Y, Wm)
+    Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)  # headings wrapped, as the mean's
+    m = _mean(Y, Wm, True)
     c00, c01, c02, c11, c12, c22 = Q
     for i in literal_unroll(_POINTS):
         d0 = Y[i][0] - m[0]
         d1 = Y[i][1] - m[1]
-        d2 = wrap_scalar(Y[i][2] - m[2])
+        d2 = wrap_difference(Y[i][2], m[2])
         c00 += Wc[i] * (d0 * d0)
         c01 += Wc[i] * (d0 * d1)
         c02 += Wc[i] * (d0 * d2)
