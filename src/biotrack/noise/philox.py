@@ -9,8 +9,9 @@ of the counters (k_lo, k_hi, b, 0), b = 0, 1, 2; block b's words (w0, w1, w2, w3
     u = ((w_a 2^32 + w_b) >> 11 + 1/2) 2^-53  in (0, 1)  from (w0, w1) and from (w2, w3),
 
 and Box-Muller turns them into normals 2b and 2b + 1: sqrt(-2 ln u1) cos(2 pi u2), sqrt(-2 ln u1)
-sin(2 pi u2). A draw is a pure function of (seed, run, k): no state is carried, runs and steps need
-no order, and a block of runs draws its rows in SIMD lanes (the multiplications are 32 x 32 -> 64 bit).
+sin(2 pi u2) (``vmath.sincos_turns``: the angle in turns, so 2 pi u2 is not rounded). A draw is a
+pure function of (seed, run, k): no state is carried, runs and steps need no order, and a block of
+runs draws its rows in SIMD lanes (the multiplications are 32 x 32 -> 64 bit).
 
 The functions take and return ``uint64`` words (holding 32-bit values), as ``noise.pcg64`` does.
 """
@@ -31,7 +32,6 @@ _W0, _W1 = _U(0x9E3779B9), _U(0xBB67AE85)  # the key's Weyl increments
 ROUNDS = 10
 BLOCKS = 3
 """Philox blocks a row of 6 normals takes."""
-_TWO_PI = 6.283185307179586
 _TO_DOUBLE = 1.0 / 9007199254740992.0
 
 
@@ -59,7 +59,7 @@ def _normal_pair(block):
     """Box-Muller: two standard normals from the uniforms of a block's words (w0, w1) and (w2, w3)."""
     w0, w1, w2, w3 = block
     r = vmath.sqrt(-2.0 * vmath.log(_uniform(w0, w1)))
-    s, c = vmath.sincos(_TWO_PI * _uniform(w2, w3))
+    s, c = vmath.sincos_turns(_uniform(w2, w3))  # of the angle 2 pi u, never rounded
     return r * c, r * s
 
 
