@@ -318,8 +318,8 @@ def borrowed(typingctx, a):
     """A view of the array a that numba does not reference-count (its owner pointer is null).
 
     numba counts references to an array each time it is bound to a new name, as when a piece of code
-    that takes it is inlined (``jit_piece``): an atomic increment and decrement, a few per step of the
-    batch loop for each array it passes, which cost more than the step's arithmetic on a lane. A
+    that takes it is inlined (``jit_piece``): an atomic increment and decrement, for each array the
+    batch loop passes into its pieces, some twenty a step of a block (about 5% of the loop's time). A
     borrowed view is valid while its owner lives: the caller holds the owner until the last use of the
     view (``keep_alive``)."""
     if not isinstance(a, types.Array):

@@ -1,4 +1,5 @@
-"""Scalar float64 maths that LLVM can vectorise: sqrt, sin, cos, sincos, atan, atan2, log and exp.
+"""Scalar float64 maths that LLVM can vectorise: sqrt, sin, cos, sincos (and its forms for turns and small
+angles), atan, atan2, log and exp.
 
 The compiled loop runs many lanes (robots) through the same formulas. A call to libm's ``sin`` per lane
 stops LLVM's loop vectoriser, and numba has no vector maths library to call instead; these functions are
@@ -14,6 +15,8 @@ Algorithms (every branch of the originals computed, then chosen by selects):
 - ``sin``, ``cos``, ``sincos``: Cody–Waite reduction by pi/2 with fdlibm's three-part pi/2
   (pio2_1..pio2_3 and their tails, k = rint(x 2/pi)), then the fdlibm (FreeBSD msun) ``__kernel_sin`` and
   ``__kernel_cos`` polynomials on [-pi/4, pi/4]; the quadrant picks one of them and a sign.
+  ``sincos_turns(t)`` (sin and cos of 2 pi t) takes whole quarter turns off t exactly and gives the
+  kernels (4t - k) pi/2; ``sincos_small(x)`` gives them x itself (|x| below pi/4, no reduction).
 - ``atan``: Cephes' ``atan`` (ranges split at 0.66 and tan(3pi/8), rational approximation P/Q).
   ``atan2`` reduces to atan(q) with q = min(|x|, |y|) / max(|x|, |y|) in [0, 1] and adds the octant's
   multiple of pi/2 in two parts; its zeros, infinities and NaN follow numpy (C99 Annex F).
@@ -29,6 +32,8 @@ random arguments (uniform in value over the ranges given, and uniform in bits ov
   reduction). Beyond it k pi/2 is no longer exact and the absolute error grows as |x|: below 2^-52 |x|
   for |x| < 2^52 (measured 1.4 2^-53 |x|), so the result means little past 1e10 and nothing past 2^52;
   for every finite x it is finite and in [-1, 1]. inf and NaN give NaN, sin(-0.0) is -0.0.
+  ``sincos_turns``: 1 ulp of sin and cos of the exact 2 pi t for every finite t (against extended
+  precision); ``sincos_small``: ``sincos``'s numbers bit for bit for |x| <= ``SMALL_ANGLE``.
 - ``atan``: 1 ulp; ``atan2``: 2 ulp, every edge exactly as numpy.
 - ``log``: 1 ulp over all positive doubles, subnormals included; log(0) = -inf, log(x < 0) = NaN,
   log(inf) = inf.
@@ -46,7 +51,7 @@ from numba.extending import intrinsic
 
 from biotrack._jit import jit_inline
 
-__all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos", "sincos_small"]
+__all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos", "sincos_small", "sincos_turns"]
 
 
 @intrinsic
