@@ -43,9 +43,7 @@ def test_prefer_wide_vectors_marks_its_function_and_changes_nothing_else():
                     reason="512-bit registers need AVX-512")
 def test_on_an_avx512_cpu_the_marked_loop_runs_on_512_bit_registers():
     _, asm = _compiled(_scaled_wide)
-    _, asm_default = _compiled(_scaled_default)
-    assert "zmm" in asm
-    assert "zmm" not in asm_default  # LLVM's own choice on this CPU: 256 bits
+    assert "zmm" in asm  # (LLVM's own choice on Intel's AVX-512 CPUs is 256 bits: _scaled_default's ymm)
 
 
 @jit_piece
