@@ -1,13 +1,18 @@
 """What the batch loop's kernel asks of code generation beyond numba's defaults (``biotrack._jit``): 512-bit
 vectors, and array views that numba does not reference-count. Each is checked on code compiled here."""
 
+import json
+import os
 import platform
+import subprocess
+import sys
 
 import numba
 import numpy as np
 import pytest
 from llvmlite import binding as llvm
 
+import biotrack
 from biotrack._jit import borrowed, jit_piece, keep_alive, prefer_wide_vectors
 
 
@@ -65,3 +70,18 @@ def _through_views(n):
 
 def test_a_borrowed_view_is_its_owners_memory_through_a_piece():
     np.testing.assert_array_equal(_through_views(16), np.full(16, 3.0))  # the owner holds what the views wrote
+
+
+def test_under_numba_disable_jit_the_loop_runs_as_plain_python_and_gives_the_compiled_numbers():
+    """``NUMBA_DISABLE_JIT=1`` (to step through the kernels in a debugger): the hand-written LLVM pieces have
+    plain-Python twins, so the whole loop runs, UKF and noise included, to the same bits."""
+    code = ("import json, biotrack\n"
+            "r = biotrack.simulate(biotrack.load_scenario('circle-noise', {'T': 1.0}), runs=2)\n"
+            "print(json.dumps({k: [float(x) for x in v] for k, v in r.metrics().per_run.items()}))")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONWARNINGS="ignore")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    python = json.loads(done.stdout.strip().splitlines()[-1])
+    compiled = biotrack.simulate(biotrack.load_scenario("circle-noise", {"T": 1.0}), runs=2).metrics().per_run
+    for name, values in python.items():
+        np.testing.assert_array_equal(values, compiled[name], err_msg=name)

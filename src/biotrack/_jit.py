@@ -25,7 +25,7 @@ from numba.core.compiler_lock import global_compiler_lock
 from numba.core.compiler_machinery import FunctionPass, register_pass
 from numba.core.registry import CPUDispatcher
 from numba.core.untyped_passes import InlineInlinables
-from numba.extending import intrinsic
+from numba.extending import intrinsic as _numba_intrinsic
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -293,10 +293,20 @@ jit_variant = numba.njit(cache=True, error_model="numpy", nogil=True, pipeline_c
 pieces (``jit_piece``) do on another variant is not compiled at all."""
 
 
+def intrinsic(python):
+    """numba's ``intrinsic`` (the function's LLVM code written by hand) in compiled kernels; ``python``, a
+    function of the same meaning, where the kernels run as plain Python (``NUMBA_DISABLE_JIT=1``)."""
+
+    def decorate(fn):
+        return python if numba.config.DISABLE_JIT else _numba_intrinsic(fn)
+
+    return decorate
+
+
 # ---- for the batch loop's kernel: code generation numba leaves to its defaults ----------------------
 
 
-@intrinsic
+@intrinsic(python=lambda: None)
 def prefer_wide_vectors(typingctx):
     """Let LLVM vectorise the calling function with 512-bit registers where the CPU has them.
 
@@ -313,7 +323,7 @@ def prefer_wide_vectors(typingctx):
     return types.none(), codegen
 
 
-@intrinsic
+@intrinsic(python=lambda a: a)
 def borrowed(typingctx, a):
     """A view of the array a that numba does not reference-count (its owner pointer is null).
 
@@ -333,7 +343,7 @@ def borrowed(typingctx, a):
     return a(a), codegen
 
 
-@intrinsic
+@intrinsic(python=lambda owners: None)
 def keep_alive(typingctx, owners):
     """A use of ``owners`` that does nothing: called after the last use of their ``borrowed`` views, it
     keeps numba from releasing them sooner."""

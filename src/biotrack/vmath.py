@@ -47,14 +47,13 @@ import math
 import numpy as np
 from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic
 
-from biotrack._jit import jit_inline
+from biotrack._jit import intrinsic, jit_inline
 
 __all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos", "sincos_small", "sincos_turns"]
 
 
-@intrinsic
+@intrinsic(python=lambda x: np.float64(x).view(np.int64))
 def _bits(typingctx, x):
     """The bits of a float64 as an int64 (a bitcast, no conversion)."""
     if x != types.float64:
@@ -66,7 +65,7 @@ def _bits(typingctx, x):
     return types.int64(types.float64), codegen
 
 
-@intrinsic
+@intrinsic(python=lambda b: np.int64(b).view(np.float64))
 def _from_bits(typingctx, b):
     """The float64 whose bits are the int64 ``b``."""
     if b != types.int64:
@@ -78,7 +77,7 @@ def _from_bits(typingctx, b):
     return types.float64(types.int64), codegen
 
 
-@intrinsic
+@intrinsic(python=lambda condition, a, b: a if condition else b)
 def select(typingctx, condition, a, b):
     """a where ``condition`` else b, as one LLVM ``select``: no branch, whatever numba would make of ``a if
     condition else b`` (a branch LLVM may leave in the loop, where it stops the vectoriser)."""
@@ -94,7 +93,7 @@ def select(typingctx, condition, a, b):
     return t(condition, a, b), codegen
 
 
-@intrinsic
+@intrinsic(python=lambda x: math.sqrt(x) if x >= 0.0 else math.nan)
 def _sqrt(typingctx, x):
     """LLVM's sqrt (correctly rounded; NaN below 0): numba's math.sqrt and np.sqrt call libm's, which does not vectorise."""
     if x != types.float64:
