@@ -1,5 +1,6 @@
 """What the batch loop's kernel asks of code generation beyond numba's defaults (``biotrack._jit``): 512-bit
-vectors, and array views that numba does not reference-count. Each is checked on code compiled here."""
+vectors, and array views that numba does not reference-count, each checked on code compiled here; and
+the plain-Python twins of the hand-written LLVM pieces, which let the loop run under NUMBA_DISABLE_JIT."""
 
 import json
 import os
