@@ -46,13 +46,21 @@ def _elementwise(f, nargs):
     return apply
 
 
-@numba.njit(error_model="numpy")
-def _sincos(a):
-    s = np.empty_like(a)
-    c = np.empty_like(a)
-    for i in range(a.size):
-        s[i], c[i] = vmath.sincos(a[i])
-    return s, c
+def _pairwise(f):
+    """A compiled loop applying f, which returns a pair (sin, cos), over an array: the two arrays."""
+
+    @numba.njit(error_model="numpy")
+    def apply(a):
+        s = np.empty_like(a)
+        c = np.empty_like(a)
+        for i in range(a.size):
+            s[i], c[i] = f(a[i])
+        return s, c
+
+    return apply
+
+
+_sincos, _sincos_turns, _sincos_small = _pairwise(vmath.sincos), _pairwise(vmath.sincos_turns), _pairwise(vmath.sincos_small)
 
 
 FUNCTIONS = {
@@ -200,24 +208,6 @@ def test_sincos_is_sin_and_cos():
     s, c = _sincos(x)
     np.testing.assert_array_equal(s, FUNCTIONS["sin"][0](x))
     np.testing.assert_array_equal(c, FUNCTIONS["cos"][0](x))
-
-
-@numba.njit(error_model="numpy")
-def _sincos_turns(t):
-    s = np.empty_like(t)
-    c = np.empty_like(t)
-    for i in range(t.size):
-        s[i], c[i] = vmath.sincos_turns(t[i])
-    return s, c
-
-
-@numba.njit(error_model="numpy")
-def _sincos_small(a):
-    s = np.empty_like(a)
-    c = np.empty_like(a)
-    for i in range(a.size):
-        s[i], c[i] = vmath.sincos_small(a[i])
-    return s, c
 
 
 def _sincos_turns_reference(t):
