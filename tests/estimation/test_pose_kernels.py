@@ -171,3 +171,24 @@ def test_no_filters_update_is_the_general_hold_unmeasured(z, x):
     x_pose, P_pose, status_pose = pose.update(pose.NO_FILTER, pose.filter_params(), x, P, z)
     x_gen, status_gen = hold_unmeasured(np.array(x), np.array(z))
     assert np.array_equal(x_pose, x_gen) and P_pose == P and status_pose == status_gen
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-4, 1.0), st.sampled_from(["ukf", "ekf"]), st.sampled_from(["julier", "merwe"]))
+def test_the_fast_step_is_predict_then_update_bit_for_bit_where_it_says_exact(seed, spread, kind, points):
+    """``fast_step`` (the batch loop's branch-free step) against ``predict`` then ``update`` (the scalar
+    path, the online tracker's and the rare lanes'): equal to the bit where it reports ``exact``, and
+    exact for the small spreads a tracking filter lives at."""
+    rng = np.random.default_rng(seed)
+    weights = SigmaPoints(points, kappa=1.0 if points == "julier" else 0.0, alpha=0.7).weights(3)
+    p = pose.filter_params(_covariance(rng, 0.01), _covariance(rng, 0.05), weights, gate_thresholds(0.999, 3))
+    k = pose.UKF if kind == "ukf" else pose.EKF
+    x, P = (rng.normal(), rng.normal(), rng.uniform(-np.pi, np.pi)), pose.sym6(_covariance(rng, spread))
+    v, w = rng.normal(size=2)
+    z = tuple(np.add(x, rng.normal(size=3) * 0.1))
+    x_fast, P_fast, status_fast, exact = pose.fast_step(k, p, x, P, v, w, 0.05, z)
+    x_pred, P_pred, predicted = pose.predict(k, p, x, P, v, w, 0.05)
+    x_gen, P_gen, corrected = pose.update(k, p, x_pred, P_pred, z)
+    if spread < 0.1:
+        assert exact
+    if exact:
+        assert (x_fast, P_fast, status_fast) == (x_gen, P_gen, predicted | corrected)
