@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from biotrack.geometry import POSE_ANGLES, pose_residual, residual, weighted_mean, wrap_angle, wrap_difference, wrap_scalar
+from biotrack.geometry import POSE_ANGLES, pose_residual, residual, weighted_mean, wrap_angle, wrap_scalar
 
 
 @given(st.floats(-1e6, 1e6))
@@ -25,10 +25,10 @@ def test_wrap_edges_and_shapes():
 
 
 @numba.njit(error_model="numpy")
-def _wraps(a, b):
-    out = np.empty((a.size, 3))
+def _wraps(a):
+    out = np.empty(a.size)
     for i in range(a.size):
-        out[i, 0], out[i, 1], out[i, 2] = wrap_scalar(a[i]), wrap_scalar(a[i] - b[i]), wrap_difference(a[i], b[i])
+        out[i] = wrap_scalar(a[i])
     return out
 
 
@@ -42,24 +42,14 @@ def test_wrap_scalar_keeps_an_angle_in_range_bit_for_bit_and_moves_any_other_by_
     inside = np.concatenate([rng.uniform(-math.pi, math.pi, 200_000), np.nextafter(math.pi, 0) - rng.integers(0, 64, 1000) * 4e-16,
                              np.nextafter(-math.pi, 0) + rng.integers(0, 64, 1000) * 4e-16, [math.pi, 0.0, -0.0, 1e-300, -5e-324]])
     inside = inside[(inside > -math.pi) & (inside <= math.pi)]
-    got = _wraps(inside, inside)[:, 0]
+    got = _wraps(inside)
     assert np.array_equal(got.view(np.int64), inside.view(np.int64))  # the bits, the sign of -0.0 too
     out = np.concatenate([rng.uniform(-1e6, 1e6, 200_000), _edges(), [np.inf, -np.inf, np.nan]])
-    got = _wraps(out, out)[:, 0]
+    got = _wraps(out)
     finite = np.isfinite(out)
     assert np.all((got[finite] > -math.pi) & (got[finite] <= math.pi)) and np.isnan(got[~finite]).all()
     turns = (out[finite] - got[finite]) / (2 * math.pi)
     np.testing.assert_allclose(turns, np.round(turns), rtol=0, atol=1e-9)
-
-
-def test_wrap_difference_is_the_wrapped_difference_bit_for_bit_for_angles_in_range():
-    rng = np.random.default_rng(12)
-    e = _edges()
-    e = e[(e > -math.pi) & (e <= math.pi)]
-    a = np.concatenate([rng.uniform(-math.pi, math.pi, 300_000), np.repeat(e, e.size)])
-    b = np.concatenate([rng.uniform(-math.pi, math.pi, 300_000), np.tile(e, e.size)])
-    out = _wraps(a, b)
-    assert np.array_equal(out[:, 2].view(np.int64), out[:, 1].view(np.int64))
 
 
 def test_residuals_many_turns_apart_wrap():

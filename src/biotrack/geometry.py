@@ -35,13 +35,6 @@ def wrap_scalar(a):
     return _into_range(a - TWO_PI * (np.rint(a * (1.0 / TWO_PI)) + 0.0))
 
 
-@jit_inline
-def wrap_difference(a, b):
-    """``wrap_scalar(a - b)`` of two angles a, b in (-pi, pi], bit for bit: their difference is within a
-    turn of the range, so it needs no count of turns (the UKF's heading residuals of wrapped points)."""
-    return _into_range(a - b)
-
-
 @jit
 def _wrap_array(a):
     flat = a.ravel()

@@ -33,8 +33,8 @@ from numba import literal_unroll
 
 from .. import vmath
 from .._jit import jit, jit_inline, jit_piece
-from ..geometry import wrap_difference, wrap_scalar
-from ..robot import euler_step, unicycle_step
+from ..geometry import wrap_scalar
+from ..robot import unicycle_step
 from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
 NO_FILTER, UKF, EKF = 0, 1, 2
@@ -86,15 +86,15 @@ def pose_sigma_points(x, P, scale):
 
 
 @jit_inline
-def _mean(Y, Wm, wrapped=False):
+def _mean(Y, Wm):
     """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on
-    the circle; ``wrapped``: the points' headings are in (-pi, pi] (their residuals ``wrap_difference``)."""
+    the circle."""
     r0, r1, r2 = Y[0]
     s0 = s1 = s2 = 0.0
     for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
         s0 += Wm[i] * (Y[i][0] - r0)
         s1 += Wm[i] * (Y[i][1] - r1)
-        s2 += Wm[i] * (wrap_difference(Y[i][2], r2) if wrapped else wrap_scalar(Y[i][2] - r2))
+        s2 += Wm[i] * wrap_scalar(Y[i][2] - r2)
     return r0 + s0, r1 + s1, wrap_scalar(r2 + s2)
 
 
@@ -130,17 +130,6 @@ def checked_covariance(P):
 
 
 @jit_inline
-def _moved_pair(x, l0, l1, l2, c, s, v, w, dt):
-    """f at the points x + l and x - l (l a column of L) from cos and sin of the heading c, s.
-
-    cos and sin of theta +- l2 come from the angle-sum identities, so the 7 points need 4 sincos."""
-    sl, cl = vmath.sincos(l2)
-    plus = euler_step(x[0] + l0, x[1] + l1, x[2] + l2, c * cl - s * sl, s * cl + c * sl, v, w, dt)
-    minus = euler_step(x[0] - l0, x[1] - l1, x[2] - l2, c * cl + s * sl, s * cl - c * sl, v, w, dt)
-    return plus, minus
-
-
-@jit_inline
 def small_spread(P, scale):
     """True when every heading offset of the sigma points of P, |L_2k| <= sqrt(scale P_thth), is at most
     ``vmath.SMALL_ANGLE`` (the squares of row 2 of L = chol(scale P) sum to scale P_thth)."""
@@ -150,10 +139,7 @@ def small_spread(P, scale):
 @jit_inline
 def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
     """UKF prediction (2.33-2.41) through the Euler unicycle; returns the new (x, P, status) (``_ukf_moved``, P checked)."""
-    if small_spread(P, scale):  # the form ``fast_step`` takes, so the two agree bit for bit
-        m, P_new = _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, True)
-    else:
-        m, P_new = _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, False)
+    m, P_new = _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale)
     P_new, repaired = checked_covariance(P_new)
     return m, P_new, repaired
 
@@ -162,63 +148,52 @@ def pose_ukf_predict(x, P, v, w, dt, Q, Wm, Wc, scale):
 def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, small=False):
     """The UKF's predicted (x, P), P not yet checked.
 
-    The sigma points x, x + L_k, x - L_k (L = chol(scale P), 2.33-2.37) each moved by f (2.39); the
-    mean is their weighted (circular, for the heading) mean (2.40), the covariance Q plus the
-    weighted outer products of the residuals (2.41). ``small``: the caller knows the points' heading
-    offsets small (``small_spread``), so the points are moved as offsets from the first (``_offsets``):
-    no heading is wrapped but the mean's, and sin and cos of the offsets take no reduction.
+    The sigma points x, x + L_k, x - L_k (L = chol(scale P), 2.33-2.37) each moved by f (2.39), taken
+    as offsets from the first point moved (``_offsets``); the mean is their weighted mean (2.40), the
+    covariance Q plus the weighted outer products of the residuals (2.41), the heading's offsets and
+    residuals on the circle (wrapped). ``small``: the caller knows the points' heading offsets small
+    (``small_spread``), so their sin and cos take no reduction and the wraps, which would leave every
+    one of them as it is, are left out: the same numbers.
     """
     l00, l10, l11, l20, l21, l22 = _cholesky(P, scale)
     s, c = vmath.sincos(x[2])
-    if small:
-        vdt = v * dt
-        d1, d4 = _offsets(l00, l10, l20, c, s, vdt)
-        d2, d5 = _offsets(0.0, l11, l21, c, s, vdt)
-        d3, d6 = _offsets(0.0, 0.0, l22, c, s, vdt)
-        D = ((0.0, 0.0, 0.0), d1, d2, d3, d4, d5, d6)
-        a0 = a1 = a2 = 0.0
-        for i in literal_unroll(_POINTS[1:]):
-            a0 += Wm[i] * D[i][0]
-            a1 += Wm[i] * D[i][1]
-            a2 += Wm[i] * D[i][2]
-        m = (x[0] + vdt * c + a0, x[1] + vdt * s + a1, wrap_scalar(x[2] + w * dt + a2))
-        return m, _spread(D, (a0, a1, a2), Q, Wc, False)
-    y1, y4 = _moved_pair(x, l00, l10, l20, c, s, v, w, dt)
-    y2, y5 = _moved_pair(x, 0.0, l11, l21, c, s, v, w, dt)
-    y3, y6 = _moved_pair(x, 0.0, 0.0, l22, c, s, v, w, dt)
-    Y = (euler_step(x[0], x[1], x[2], c, s, v, w, dt), y1, y2, y3, y4, y5, y6)  # headings wrapped, as the mean's
-    m = _mean(Y, Wm, True)
-    return m, _spread(Y, m, Q, Wc, True)
-
-
-@jit_inline
-def _offsets(l0, l1, l2, c, s, vdt):
-    """The points x + l and x - l (l a column of L) moved by f, as offsets from the first point moved
-    (2.39 less f(x)): (+-l0 + vdt (cos(theta +- l2) - cos theta), +-l1 + vdt (sin(..) - sin theta), +-l2),
-    from cos and sin of the heading c, s and those of l2 (|l2| <= ``vmath.SMALL_ANGLE``: no reduction)."""
-    sl, cl = vmath.sincos_small(l2)
-    cm1 = cl - 1.0  # exact: cl is in [0.7, 1]
-    plus = (l0 + vdt * (c * cm1 - s * sl), l1 + vdt * (s * cm1 + c * sl), l2)
-    minus = (vdt * (c * cm1 + s * sl) - l0, vdt * (s * cm1 - c * sl) - l1, -l2)
-    return plus, minus
-
-
-@jit_inline
-def _spread(Y, m, Q, Wc, wrapped):
-    """Q plus the weighted outer products of the 7 points' residuals about m (2.41); ``wrapped``: the
-    points' headings and m's are in (-pi, pi] (their residuals ``wrap_difference``), else plain numbers."""
+    vdt = v * dt
+    d1, d4 = _offsets(l00, l10, l20, c, s, vdt, small)
+    d2, d5 = _offsets(0.0, l11, l21, c, s, vdt, small)
+    d3, d6 = _offsets(0.0, 0.0, l22, c, s, vdt, small)
+    D = ((0.0, 0.0, 0.0), d1, d2, d3, d4, d5, d6)
+    a0 = a1 = a2 = 0.0
+    for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
+        a0 += Wm[i] * D[i][0]
+        a1 += Wm[i] * D[i][1]
+        a2 += Wm[i] * D[i][2]
     c00, c01, c02, c11, c12, c22 = Q
     for i in literal_unroll(_POINTS):
-        d0 = Y[i][0] - m[0]
-        d1 = Y[i][1] - m[1]
-        d2 = wrap_difference(Y[i][2], m[2]) if wrapped else Y[i][2] - m[2]
-        c00 += Wc[i] * (d0 * d0)
-        c01 += Wc[i] * (d0 * d1)
-        c02 += Wc[i] * (d0 * d2)
-        c11 += Wc[i] * (d1 * d1)
-        c12 += Wc[i] * (d1 * d2)
-        c22 += Wc[i] * (d2 * d2)
-    return c00, c01, c02, c11, c12, c22
+        e0 = D[i][0] - a0
+        e1 = D[i][1] - a1
+        e2 = D[i][2] - a2 if small else wrap_scalar(D[i][2] - a2)
+        c00 += Wc[i] * (e0 * e0)
+        c01 += Wc[i] * (e0 * e1)
+        c02 += Wc[i] * (e0 * e2)
+        c11 += Wc[i] * (e1 * e1)
+        c12 += Wc[i] * (e1 * e2)
+        c22 += Wc[i] * (e2 * e2)
+    m = (x[0] + vdt * c + a0, x[1] + vdt * s + a1, wrap_scalar(x[2] + w * dt + a2))
+    return m, (c00, c01, c02, c11, c12, c22)
+
+
+@jit_inline
+def _offsets(l0, l1, l2, c, s, vdt, small):
+    """The points x + l and x - l (l a column of L) moved by f, as offsets from the first point moved
+    (2.39 less f(x)): (+-l0 + vdt (cos(theta +- l2) - cos theta), +-l1 + vdt (sin(..) - sin theta), +-l2),
+    from cos and sin of the heading c, s and those of l2 (by the angle-sum identities); the heading's
+    offsets wrapped. ``small``: |l2| <= ``vmath.SMALL_ANGLE``, so sin and cos of l2 take no reduction
+    and its wraps (which would leave +-l2 as they are) are left out."""
+    sl, cl = vmath.sincos_small(l2) if small else vmath.sincos(l2)
+    cm1 = cl - 1.0  # exact where cl >= 0.5, so wherever l2 is small
+    plus = (l0 + vdt * (c * cm1 - s * sl), l1 + vdt * (s * cm1 + c * sl), l2 if small else wrap_scalar(l2))
+    minus = (vdt * (c * cm1 + s * sl) - l0, vdt * (s * cm1 - c * sl) - l1, -l2 if small else wrap_scalar(-l2))
+    return plus, minus
 
 
 @jit_inline
