@@ -97,7 +97,7 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
 
     geometry = tmp_path / "src" / "biotrack" / "geometry.py"
     text = geometry.read_text()
-    line = "    return _into_range(a - TWO_PI * (np.rint(a * (1.0 / TWO_PI)) + 0.0))\n"
+    line = "    return vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))\n"
     assert text.count(line) == 1
     geometry.write_text(text.replace(line, "    return a  # no wrapping\n"))
     third = _child(code, **env)

@@ -19,12 +19,6 @@ POSE_ANGLES = np.array([False, False, True])
 
 
 @jit_inline
-def _into_range(r):
-    """r, within a turn of (-pi, pi], moved into it by a whole turn (exact: r and 2 pi within a factor 2)."""
-    return vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
-
-
-@jit_inline
 def wrap_scalar(a):
     """One angle wrapped into (-pi, pi]; an angle already there is returned as it is, bit for bit.
 
@@ -32,7 +26,8 @@ def wrap_scalar(a):
     way for what rounding left outside; every case is computed and one chosen (selects, no branch), so
     that a loop over lanes vectorises with it. An angle in (-pi, pi] loses 0 turns (+0: -0.0 stays -0.0),
     or at |a| ~ pi, where a / 2 pi rounds to a half, one turn that the exact a -+ 2 pi gives back."""
-    return _into_range(a - TWO_PI * (np.rint(a * (1.0 / TWO_PI)) + 0.0))
+    r = a - TWO_PI * (np.rint(a * (1.0 / TWO_PI)) + 0.0)  # within a turn of the range: the last turn is exact
+    return vmath.select(r <= -math.pi, r + TWO_PI, vmath.select(r > math.pi, r - TWO_PI, r))
 
 
 @jit

@@ -87,8 +87,7 @@ def pose_sigma_points(x, P, scale):
 
 @jit_inline
 def _mean(Y, Wm):
-    """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on
-    the circle."""
+    """Weighted mean of the 7 points about the first (2.40, as ``geometry.weighted_mean``), the heading on the circle."""
     r0, r1, r2 = Y[0]
     s0 = s1 = s2 = 0.0
     for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
