@@ -1,6 +1,8 @@
 """The closed loop's Gaussian stream: Philox4x32-10 against Random123's known answers, its keys against
 numpy's SeedSequence, and its normals against the statistics they must have (fixed seeds, stated bounds)."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -35,6 +37,30 @@ def test_a_run_draws_the_same_rows_alone_as_in_any_batch():
     for run in (0, 17, 39):
         np.testing.assert_array_equal(philox.normal_rows(11, [run], 50)[0], batch[run])
     np.testing.assert_array_equal(philox.normal_rows(11, [5], 80)[0, :50], batch[5])  # a row does not depend on how many follow
+
+
+def _documented_row(key, k):
+    """Row k as the module's docstring defines it, from the Philox blocks, in plain Python with libm."""
+    words = []
+    for b in (0, 1):
+        words += [int(w) for w in philox.philox4x32(U(k & 0xFFFFFFFF), U(k >> 32), U(b), U(0), U(key[0]), U(key[1]))]
+    radii = [((((words[2 * j] << 32) | words[2 * j + 1]) >> 11) + 0.5) * 2.0**-53 for j in range(3)]
+    spare = ((words[1] & 0x7FF) << 21) | ((words[3] & 0x7FF) << 10) | ((words[5] & 0x7FF) >> 1)
+    turns = [(s + 0.5) * 2.0**-32 for s in (words[6], words[7], spare)]
+    row = []
+    for u, t in zip(radii, turns):
+        r = math.sqrt(-2.0 * math.log(u))
+        row += [r * math.cos(2.0 * math.pi * t), r * math.sin(2.0 * math.pi * t)]
+    return row
+
+
+@pytest.mark.parametrize("seed, run", [(0, 0), (2026, 7), (2**70 + 3, 2**33 + 1)])
+def test_a_row_is_box_muller_of_the_documented_words(seed, run):
+    key = philox.run_key(seed_words(seed), run)
+    rows = philox.normal_rows(seed, [run], 40)[0]
+    for k in (0, 1, 39):
+        # libm's sin and cos of 2 pi t (rounded) against vmath's of the exact turn: within a few ulp of r
+        np.testing.assert_allclose(rows[k], _documented_row(key, k), rtol=1e-14, atol=1e-14)
 
 
 N_RUNS, N_ROWS = 2000, 250
