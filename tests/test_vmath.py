@@ -7,6 +7,7 @@ code the compiled loop runs. Errors are counted as the number of doubles between
 import math
 import platform
 import re
+from fractions import Fraction
 
 import numba
 import numpy as np
@@ -341,10 +342,65 @@ def test_atan2_any_pair(y, x):
     assert_close("atan2", np.stack([y, x], axis=1), ATAN2(y, x), np.arctan2(y, x), 2)
 
 
+# ---- fma -----------------------------------------------------------------------------------------------
+
+
+@numba.njit(error_model="numpy")
+def _fmas(a, b, c):
+    out = np.empty_like(a)
+    for i in range(a.size):
+        out[i] = vmath.fma(a[i], b[i], c[i])
+    return out
+
+
+def _exact_fma(a, b, c):
+    """a b + c rounded once, from exact rational arithmetic (the standard library's), finite operands."""
+    exact = Fraction(a) * Fraction(b) + Fraction(c)
+    try:
+        return math.copysign(0.0, a * b + c) if exact == 0 else float(exact)
+    except OverflowError:
+        return math.inf if exact > 0 else -math.inf
+
+
+def _same(got, want):
+    return (math.isnan(got) and math.isnan(want)) or (got == want and math.copysign(1, got) == math.copysign(1, want))
+
+
+FMA_CASES = [
+    (0.1, 10.0, -1.0),  # 2^-54 exactly, where a b + c in two roundings gives 0
+    (1.0 + 2**-52, 1.0 - 2**-52, -1.0),  # -2^-104
+    (1e308, 10.0, -1e308),  # the product overflows, the result too
+    (1e308, 10.0, -math.inf), (math.inf, 0.0, 1.0), (math.inf, 2.0, -math.inf), (math.nan, 1.0, 1.0), (1.0, 1.0, math.nan),
+    (2.0**-540, 2.0**-540, 0.0),  # underflows to +0
+    (-(2.0**-540), 2.0**-540, -0.0),  # to -0
+    (3.0, -0.0, 0.0), (-0.0, 0.0, -0.0), (2.0, 3.0, -6.0),  # zeros: IEEE 754's signs
+    (TINY, 0.5, TINY),  # a subnormal result, rounded to even
+]
+
+
+@pytest.mark.parametrize("a, b, c", FMA_CASES)
+def test_fma_rounds_once_at_the_edges(a, b, c):
+    want = a * b + c if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)) else _exact_fma(a, b, c)
+    want = c if (math.isfinite(a) and math.isfinite(b) and not math.isfinite(c)) else want
+    got = _fmas(np.array([a]), np.array([b]), np.array([c]))[0]
+    assert _same(got, want), (got, want)
+    assert _same(vmath._fma_python(a, b, c), want)  # the plain-Python twin (NUMBA_DISABLE_JIT) too
+
+
+@given(a=st.floats(allow_nan=False, allow_infinity=False), b=st.floats(allow_nan=False, allow_infinity=False),
+       c=st.floats(allow_nan=False, allow_infinity=False), cancel=st.booleans())
+def test_fma_is_the_exact_result_rounded_once(a, b, c, cancel):
+    if cancel and math.isfinite(a * b):
+        c = -(a * b)  # the rounding error of a b, exactly
+    got = _fmas(np.array([a]), np.array([b]), np.array([c]))[0]
+    assert _same(got, _exact_fma(a, b, c))
+    assert _same(vmath._fma_python(a, b, c), got)
+
+
 # ---- vectorisation --------------------------------------------------------------------------------------
 
 PACKED = re.compile(r"\bv(?:fn?m(?:add|sub)\w*|mul|add|sub)pd\s+[^\n]*%[yz]mm")
-LIBM = re.compile(r"\$(?:sin|cos|sincos|atan|atan2|log|exp)\b")  # a libm function's address, loaded to call it
+LIBM = re.compile(r"\$(?:sin|cos|sincos|atan|atan2|log|exp|fma)\b")  # a libm function's address, loaded to call it
 
 
 def _lanes_asm(f, nargs):

@@ -33,7 +33,8 @@ def unicycle_step(x, y, theta, v, w, dt, exact_arc):
 @jit_inline
 def euler_step(x, y, theta, cos_theta, sin_theta, v, w, dt):
     """The forward Euler step of (2.50) given cos and sin of the heading (callers may have them already)."""
-    return x + v * dt * cos_theta, y + v * dt * sin_theta, wrap_scalar(theta + w * dt)
+    vdt = v * dt
+    return vmath.fma(vdt, cos_theta, x), vmath.fma(vdt, sin_theta, y), wrap_scalar(vmath.fma(w, dt, theta))
 
 
 @jit
@@ -58,7 +59,7 @@ def body_error(x_d, y_d, theta_d, x, y, theta):
     s, c = vmath.sincos(theta)
     dx = x_d - x
     dy = y_d - y
-    return c * dx + s * dy, -s * dx + c * dy, wrap_scalar(theta_d - theta)
+    return vmath.fma(c, dx, s * dy), vmath.fma(c, dy, -s * dx), wrap_scalar(theta_d - theta)
 
 
 @jit

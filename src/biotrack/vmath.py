@@ -1,10 +1,10 @@
-"""Scalar float64 maths that LLVM can vectorise: sqrt, sin, cos, sincos (and its forms for turns and small
-angles), atan, atan2, log and exp.
+"""Scalar float64 maths that LLVM can vectorise: fma, sqrt, sin, cos, sincos (and its forms for turns and
+small angles), atan, atan2, log and exp.
 
 The compiled loop runs many lanes (robots) through the same formulas. A call to libm's ``sin`` per lane
 stops LLVM's loop vectoriser, and numba has no vector maths library to call instead; these functions are
-written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``sqrt``, ``fabs``,
-``rint``, ``floor``, ``copysign``; numba's own ``math.sqrt`` and ``np.sqrt`` call libm's), so once
+written only in arithmetic, comparisons turned into selects and LLVM intrinsics (``fma``, ``sqrt``,
+``fabs``, ``rint``, ``floor``, ``copysign``; numba's own ``math.sqrt`` and ``np.sqrt`` call libm's), so once
 inlined into a loop over lanes the whole loop body vectorises into packed instructions. Each takes and
 returns float64 scalars. numba compiles each once (``jit_inline``) and LLVM inlines it where it is
 called; a loop over lanes then needs a trip count known only as it runs (a constant one is unrolled
@@ -12,6 +12,11 @@ before the inlining, and the unrolled calls are not vectorised).
 
 Algorithms (every branch of the originals computed, then chosen by selects):
 
+- ``fma(a, b, c)``: a b + c rounded once (IEEE 754's fusedMultiplyAdd), one instruction in a loop over
+  lanes where two would be; the same bits on every machine (LLVM's ``llvm.fma``, never a contraction
+  left to the compiler), and in plain Python the exact sum of fractions rounded. ``dot3`` is the
+  three-term dot product through it. The polynomials of sin, cos and log below, and the formulas of
+  the compiled loop, fuse their products into their sums with it.
 - ``sin``, ``cos``, ``sincos``: Cody–Waite reduction by pi/2 with fdlibm's three-part pi/2
   (pio2_1..pio2_3 and their tails, k = rint(x 2/pi)), then the fdlibm (FreeBSD msun) ``__kernel_sin`` and
   ``__kernel_cos`` polynomials on [-pi/4, pi/4]; the quadrant picks one of them and a sign.
@@ -28,6 +33,7 @@ Algorithms (every branch of the originals computed, then chosen by selects):
 Accuracy, as the largest distance to numpy's result counted in doubles (ulp), measured over millions of
 random arguments (uniform in value over the ranges given, and uniform in bits over all doubles) and the edges:
 
+- ``fma``: correctly rounded, its zeros, infinities and NaN as IEEE 754's.
 - ``sin``, ``cos``, ``sincos``: 1 ulp for |x| <= 1.6e6 (2^20 pi/2, the exactness limit of the
   reduction). Beyond it k pi/2 is no longer exact and the absolute error grows as |x|: below 2^-52 |x|
   for |x| < 2^52 (measured 1.4 2^-53 |x|), so the result means little past 1e10 and nothing past 2^52;
@@ -43,6 +49,7 @@ random arguments (uniform in value over the ranges given, and uniform in bits ov
 """
 
 import math
+from fractions import Fraction
 
 import numpy as np
 from llvmlite import ir
@@ -50,7 +57,7 @@ from numba import types
 
 from biotrack._jit import intrinsic, jit_inline
 
-__all__ = ["atan", "atan2", "cos", "exp", "log", "sin", "sincos", "sincos_small", "sincos_turns"]
+__all__ = ["atan", "atan2", "cos", "dot3", "exp", "fma", "log", "sin", "sincos", "sincos_small", "sincos_turns"]
 
 
 @intrinsic(python=lambda x: np.float64(x).view(np.int64))
@@ -111,6 +118,48 @@ def sqrt(x):
     return _sqrt(x)
 
 
+def _fma_python(a, b, c):
+    """a b + c rounded once, in plain Python: the exact value as a fraction, rounded by float() (correctly)."""
+    a, b, c = float(a), float(b), float(c)
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return a * b + c  # the product infinite or NaN, as a b is
+    if not math.isfinite(c):
+        return c  # a finite product leaves an infinite or NaN addend as it is
+    exact = Fraction(a) * Fraction(b) + Fraction(c)
+    if exact == 0:
+        return a * b + c  # exact zeros: their sign as IEEE 754 adds them (a b is exact then or cancels c)
+    try:
+        return float(exact)
+    except OverflowError:
+        return math.inf if exact > 0 else -math.inf
+
+
+@intrinsic(python=_fma_python)
+def _fma(typingctx, a, b, c):
+    """LLVM's fma: one instruction where the CPU has it, else libm's fma (correctly rounded either way)."""
+    if not (a == types.float64 and b == types.float64 and c == types.float64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
+
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@jit_inline
+def fma(a, b, c):
+    """a b + c rounded once (IEEE 754's fusedMultiplyAdd), the same bits on every machine; in a loop over
+    lanes one instruction for a multiplication and an addition."""
+    return _fma(a, b, c)
+
+
+@jit_inline
+def dot3(a0, a1, a2, b0, b1, b2):
+    """a0 b0 + a1 b1 + a2 b2, the second and third products fused into their additions (``fma``)."""
+    return fma(a2, b2, fma(a1, b1, a0 * b0))
+
+
 # 1.5 2^52: adding it to |v| < 2^51 leaves v's integer part in the low bits of the mantissa
 _MAGIC = 6755399441055744.0
 _MAGIC_BITS = 0x4338000000000000
@@ -169,9 +218,9 @@ def _kernel_sin(x, y):
     """sin(x + y) for |x + y| <= pi/4, y the tail of x (fdlibm k_sin.c)."""
     z = x * x
     w = z * z
-    r = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    r = fma(z * w, fma(z, _S6, _S5), fma(z, fma(z, _S4, _S3), _S2))
     v = z * x
-    return x - ((z * (0.5 * y - v * r) - y) - v * _S1)
+    return x - fma(-v, _S1, fma(z, fma(-v, r, 0.5 * y), -y))  # x - ((z (y/2 - v r) - y) - v S1)
 
 
 @jit_inline
@@ -179,10 +228,10 @@ def _kernel_cos(x, y):
     """cos(x + y) for |x + y| <= pi/4, y the tail of x (fdlibm k_cos.c)."""
     z = x * x
     w = z * z
-    r = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    r = fma(w * w, fma(z, fma(z, _C6, _C5), _C4), z * fma(z, fma(z, _C3, _C2), _C1))
     hz = 0.5 * z
     w = 1.0 - hz
-    return w + (((1.0 - w) - hz) + (z * r - x * y))
+    return w + (((1.0 - w) - hz) + fma(z, r, -(x * y)))
 
 
 @jit_inline
@@ -349,8 +398,8 @@ def log(x):
     s = f / (2.0 + f)
     z = s * s
     w = z * z
-    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
-    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    t1 = w * fma(w, fma(w, _LG6, _LG4), _LG2)
+    t2 = z * fma(w, fma(w, fma(w, _LG7, _LG5), _LG3), _LG1)
     r = t2 + t1
     hfsq = 0.5 * f * f
     wide = ((hx - 0x6147A) | (0x6B851 - hx)) > 0  # m beyond about 1.4 or 1.2: the half f^2 form is kept

@@ -107,7 +107,8 @@ def test_the_other_laws_run_compiled_as_they_run_through_the_python_loop(control
 
 
 def test_ctrl_c_ends_a_long_compiled_batch_within_seconds():
-    """The threads' queued pieces are cancelled on an interrupt: a batch of 20000 runs of 100 s stops at once."""
+    """The threads' queued pieces are cancelled on an interrupt: a batch of 20000 runs of 1000 s (2e9
+    robot-steps, about a minute's work on two cores) stops at once."""
     import signal
     import subprocess
     import sys
@@ -115,8 +116,9 @@ def test_ctrl_c_ends_a_long_compiled_batch_within_seconds():
 
     command = [sys.executable, "-m", "biotrack", "run", "line-noise", "--metrics-only"]
     subprocess.run([*command, "--runs", "2", "--set", "T=1"], capture_output=True, timeout=600, check=True)  # kernels cached
-    p = subprocess.Popen([*command, "--runs", "20000", "--set", "T=100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([*command, "--runs", "20000", "--set", "T=1000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6)
+    assert p.poll() is None, "the batch ended before it was interrupted"
     start = time.monotonic()
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)

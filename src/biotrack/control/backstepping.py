@@ -17,8 +17,8 @@ KIND = 0
 def backstepping_law(e_X, e_Y, e_theta, v_d, w_d, C1, C2, C3):
     """(3.1) v = C1 e_X + v_d cos e_theta; (3.2) w = w_d + C2 v_d e_Y + C3 v_d sin e_theta."""
     s, c = vmath.sincos(e_theta)
-    v = C1 * e_X + v_d * c
-    w = w_d + C2 * v_d * e_Y + C3 * v_d * s
+    v = vmath.fma(C1, e_X, v_d * c)
+    w = vmath.fma(C3 * v_d, s, vmath.fma(C2 * v_d, e_Y, w_d))
     return v, w
 
 

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import vmath
 from .._jit import jit, jit_inline
 from ..specs import spec
 from .backstepping import backstepping_law
@@ -23,7 +24,7 @@ def shunting_step(v_s, e_X, A, B, D, dt):
     """
     f = max(e_X, 0.0)
     g = max(-e_X, 0.0)
-    v_new = v_s + dt * (-A * v_s + (B - v_s) * f - (D + v_s) * g)
+    v_new = vmath.fma(dt, vmath.fma(-(D + v_s), g, vmath.fma(B - v_s, f, -A * v_s)), v_s)  # (3.10), products fused
     return min(max(v_new, -D), B)
 
 

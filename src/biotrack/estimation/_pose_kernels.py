@@ -35,6 +35,7 @@ from .. import vmath
 from .._jit import jit, jit_inline, jit_piece
 from ..geometry import wrap_scalar
 from ..robot import unicycle_step
+from ..vmath import dot3, fma
 from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
 NO_FILTER, UKF, EKF = 0, 1, 2
@@ -63,9 +64,9 @@ def _cholesky(P, scale):
     l00 = vmath.sqrt(scale * p00)
     l10 = scale * p01 / l00
     l20 = scale * p02 / l00
-    l11 = vmath.sqrt(scale * p11 - l10 * l10)
-    l21 = (scale * p12 - l20 * l10) / l11
-    l22 = vmath.sqrt(scale * p22 - (l20 * l20 + l21 * l21))
+    l11 = vmath.sqrt(fma(-l10, l10, scale * p11))
+    l21 = fma(-l20, l10, scale * p12) / l11
+    l22 = vmath.sqrt(scale * p22 - fma(l21, l21, l20 * l20))
     return l00, l10, l11, l20, l21, l22
 
 
@@ -163,21 +164,21 @@ def _ukf_moved(x, P, v, w, dt, Q, Wm, Wc, scale, small=False):
     D = ((0.0, 0.0, 0.0), d1, d2, d3, d4, d5, d6)
     a0 = a1 = a2 = 0.0
     for i in literal_unroll(_POINTS[1:]):  # a constant index each: numba's tuple getitem by a variable is a switch, which stops LLVM's vectoriser
-        a0 += Wm[i] * D[i][0]
-        a1 += Wm[i] * D[i][1]
-        a2 += Wm[i] * D[i][2]
+        a0 = fma(Wm[i], D[i][0], a0)
+        a1 = fma(Wm[i], D[i][1], a1)
+        a2 = fma(Wm[i], D[i][2], a2)
     c00, c01, c02, c11, c12, c22 = Q
     for i in literal_unroll(_POINTS):
         e0 = D[i][0] - a0
         e1 = D[i][1] - a1
         e2 = D[i][2] - a2 if small else wrap_scalar(D[i][2] - a2)
-        c00 += Wc[i] * (e0 * e0)
-        c01 += Wc[i] * (e0 * e1)
-        c02 += Wc[i] * (e0 * e2)
-        c11 += Wc[i] * (e1 * e1)
-        c12 += Wc[i] * (e1 * e2)
-        c22 += Wc[i] * (e2 * e2)
-    m = (x[0] + vdt * c + a0, x[1] + vdt * s + a1, wrap_scalar(x[2] + w * dt + a2))
+        c00 = fma(Wc[i], e0 * e0, c00)
+        c01 = fma(Wc[i], e0 * e1, c01)
+        c02 = fma(Wc[i], e0 * e2, c02)
+        c11 = fma(Wc[i], e1 * e1, c11)
+        c12 = fma(Wc[i], e1 * e2, c12)
+        c22 = fma(Wc[i], e2 * e2, c22)
+    m = (fma(vdt, c, x[0]) + a0, fma(vdt, s, x[1]) + a1, wrap_scalar(fma(w, dt, x[2]) + a2))
     return m, (c00, c01, c02, c11, c12, c22)
 
 
@@ -190,8 +191,8 @@ def _offsets(l0, l1, l2, c, s, vdt, small):
     and its wraps (which would leave +-l2 as they are) are left out."""
     sl, cl = vmath.sincos_small(l2) if small else vmath.sincos(l2)
     cm1 = cl - 1.0  # exact where cl >= 0.5, so wherever l2 is small
-    plus = (l0 + vdt * (c * cm1 - s * sl), l1 + vdt * (s * cm1 + c * sl), l2 if small else wrap_scalar(l2))
-    minus = (vdt * (c * cm1 + s * sl) - l0, vdt * (s * cm1 - c * sl) - l1, -l2 if small else wrap_scalar(-l2))
+    plus = (fma(vdt, fma(c, cm1, -(s * sl)), l0), fma(vdt, fma(s, cm1, c * sl), l1), l2 if small else wrap_scalar(l2))
+    minus = (fma(vdt, fma(c, cm1, s * sl), -l0), fma(vdt, fma(s, cm1, -(c * sl)), -l1), -l2 if small else wrap_scalar(-l2))
     return plus, minus
 
 
@@ -240,39 +241,33 @@ def _corrected(x, P, y, S, C, gate):
     """
     s00, s01, s02, s11, s12, s22 = S
     c00, c01, c02, c10, c11, c12, c20, c21, c22 = C
-    a00 = s11 * s22 - s12 * s12  # S^-1 by cofactors
-    a01 = s02 * s12 - s01 * s22
-    a02 = s01 * s12 - s02 * s11
-    a11 = s00 * s22 - s02 * s02
-    a12 = s01 * s02 - s00 * s12
-    a22 = s00 * s11 - s01 * s01
-    inv_det = 1.0 / (s00 * a00 + s01 * a01 + s02 * a02)
+    a00 = fma(s11, s22, -(s12 * s12))  # S^-1 by cofactors
+    a01 = fma(s02, s12, -(s01 * s22))
+    a02 = fma(s01, s12, -(s02 * s11))
+    a11 = fma(s00, s22, -(s02 * s02))
+    a12 = fma(s01, s02, -(s00 * s12))
+    a22 = fma(s00, s11, -(s01 * s01))
+    inv_det = 1.0 / dot3(s00, s01, s02, a00, a01, a02)
     i00, i01, i02 = a00 * inv_det, a01 * inv_det, a02 * inv_det
     i11, i12, i22 = a11 * inv_det, a12 * inv_det, a22 * inv_det
     y0, y1, y2 = y
-    nis = y0 * (i00 * y0 + i01 * y1 + i02 * y2) + y1 * (i01 * y0 + i11 * y1 + i12 * y2) + y2 * (i02 * y0 + i12 * y1 + i22 * y2)
-    k00 = c00 * i00 + c01 * i01 + c02 * i02
-    k01 = c00 * i01 + c01 * i11 + c02 * i12
-    k02 = c00 * i02 + c01 * i12 + c02 * i22
-    k10 = c10 * i00 + c11 * i01 + c12 * i02
-    k11 = c10 * i01 + c11 * i11 + c12 * i12
-    k12 = c10 * i02 + c11 * i12 + c12 * i22
-    k20 = c20 * i00 + c21 * i01 + c22 * i02
-    k21 = c20 * i01 + c21 * i11 + c22 * i12
-    k22 = c20 * i02 + c21 * i12 + c22 * i22
+    nis = dot3(y0, y1, y2, dot3(i00, i01, i02, y0, y1, y2), dot3(i01, i11, i12, y0, y1, y2), dot3(i02, i12, i22, y0, y1, y2))
+    k00, k01, k02 = dot3(c00, c01, c02, i00, i01, i02), dot3(c00, c01, c02, i01, i11, i12), dot3(c00, c01, c02, i02, i12, i22)
+    k10, k11, k12 = dot3(c10, c11, c12, i00, i01, i02), dot3(c10, c11, c12, i01, i11, i12), dot3(c10, c11, c12, i02, i12, i22)
+    k20, k21, k22 = dot3(c20, c21, c22, i00, i01, i02), dot3(c20, c21, c22, i01, i11, i12), dot3(c20, c21, c22, i02, i12, i22)
     x_new = (
-        x[0] + (k00 * y0 + k01 * y1 + k02 * y2),
-        x[1] + (k10 * y0 + k11 * y1 + k12 * y2),
-        wrap_scalar(x[2] + (k20 * y0 + k21 * y1 + k22 * y2)),
+        x[0] + dot3(k00, k01, k02, y0, y1, y2),
+        x[1] + dot3(k10, k11, k12, y0, y1, y2),
+        wrap_scalar(x[2] + dot3(k20, k21, k22, y0, y1, y2)),
     )
     p00, p01, p02, p11, p12, p22 = P
     # entry (i, j) of K C^T is row i of K dotted with row j of C
-    q00 = p00 - (k00 * c00 + k01 * c01 + k02 * c02)
-    q11 = p11 - (k10 * c10 + k11 * c11 + k12 * c12)
-    q22 = p22 - (k20 * c20 + k21 * c21 + k22 * c22)
-    q01 = 0.5 * ((p01 - (k00 * c10 + k01 * c11 + k02 * c12)) + (p01 - (k10 * c00 + k11 * c01 + k12 * c02)))
-    q02 = 0.5 * ((p02 - (k00 * c20 + k01 * c21 + k02 * c22)) + (p02 - (k20 * c00 + k21 * c01 + k22 * c02)))
-    q12 = 0.5 * ((p12 - (k10 * c20 + k11 * c21 + k12 * c22)) + (p12 - (k20 * c10 + k21 * c11 + k22 * c12)))
+    q00 = p00 - dot3(k00, k01, k02, c00, c01, c02)
+    q11 = p11 - dot3(k10, k11, k12, c10, c11, c12)
+    q22 = p22 - dot3(k20, k21, k22, c20, c21, c22)
+    q01 = 0.5 * ((p01 - dot3(k00, k01, k02, c10, c11, c12)) + (p01 - dot3(k10, k11, k12, c00, c01, c02)))
+    q02 = 0.5 * ((p02 - dot3(k00, k01, k02, c20, c21, c22)) + (p02 - dot3(k20, k21, k22, c00, c01, c02)))
+    q12 = 0.5 * ((p12 - dot3(k10, k11, k12, c20, c21, c22)) + (p12 - dot3(k20, k21, k22, c10, c11, c12)))
     return x_new, (q00, q01, q02, q11, q12, q22), nis <= gate
 
 

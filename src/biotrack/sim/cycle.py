@@ -94,11 +94,11 @@ def world(sc, plant=None):
 
 @jit_inline
 def _scaled(n, slot, d0, d1, d2):
-    """L d for the row-major 3x3 L at n[slot:], each component 0 + d0 L_j0 + d1 L_j1 + d2 L_j2 in that order."""
+    """L d for the row-major 3x3 L at n[slot:] (``vmath.dot3``)."""
     return (
-        0.0 + d0 * n[slot] + d1 * n[slot + 1] + d2 * n[slot + 2],
-        0.0 + d0 * n[slot + 3] + d1 * n[slot + 4] + d2 * n[slot + 5],
-        0.0 + d0 * n[slot + 6] + d1 * n[slot + 7] + d2 * n[slot + 8],
+        vmath.dot3(d0, d1, d2, n[slot], n[slot + 1], n[slot + 2]),
+        vmath.dot3(d0, d1, d2, n[slot + 3], n[slot + 4], n[slot + 5]),
+        vmath.dot3(d0, d1, d2, n[slot + 6], n[slot + 7], n[slot + 8]),
     )
 
 

@@ -69,6 +69,12 @@ def _add_square(acc, slot, j, value):
 
 
 @jit_inline
+def _squares(a, b):
+    """a^2 + b^2, the second square fused into the addition."""
+    return vmath.fma(b, b, a * a)
+
+
+@jit_inline
 def begin(acc, j):
     """Lane j's accumulator (``acc`` is (SLOTS, lanes)) at the start of a run."""
     for slot in range(SLOTS):
@@ -84,12 +90,12 @@ def add_pose(acc, j, true, meas, est, ref, status, steady):
     ``steady`` is true in the second half of the run (from step steps // 2 on). Branch-free, as the
     other kernels here, so that a loop over lanes vectorises.
     """
-    track = (true[0] - ref[0]) ** 2 + (true[1] - ref[1]) ** 2
+    track = _squares(true[0] - ref[0], true[1] - ref[1])
     _add_square(acc, _TRACK, j, track)
     _add_square(acc, _STEADY, j, vmath.select(steady, track, math.nan))
-    _add_square(acc, _EST, j, (est[0] - true[0]) ** 2 + (est[1] - true[1]) ** 2)
+    _add_square(acc, _EST, j, _squares(est[0] - true[0], est[1] - true[1]))
     _add_square(acc, _EST_H, j, wrap_scalar(est[2] - true[2]) ** 2)
-    _add_square(acc, _MEAS, j, (meas[0] - true[0]) ** 2 + (meas[1] - true[1]) ** 2)
+    _add_square(acc, _MEAS, j, _squares(meas[0] - true[0], meas[1] - true[1]))
     _add_square(acc, _MEAS_H, j, wrap_scalar(meas[2] - true[2]) ** 2)
     for slot, flag in ((_USED, USED), (_PARTIAL, PARTIAL), (_MISSING, MISSING), (_REJECTED, REJECTED), (_REPAIRED, REPAIRED)):
         acc[slot, j] += vmath.select((status & flag) != 0, 1.0, 0.0)
@@ -108,7 +114,7 @@ def add_command(acc, j, v, w, w_d, dt):
     n = acc[_N_DV, j] + vmath.select(first, 0.0, 1.0)
     delta = dv - acc[_MEAN_DV, j]
     mean = acc[_MEAN_DV, j] + delta / n
-    acc[_M2_DV, j] = vmath.select(first, acc[_M2_DV, j], acc[_M2_DV, j] + delta * (dv - mean))
+    acc[_M2_DV, j] = vmath.select(first, acc[_M2_DV, j], vmath.fma(delta, dv - mean, acc[_M2_DV, j]))
     acc[_MEAN_DV, j] = vmath.select(first, acc[_MEAN_DV, j], mean)
     acc[_N_DV, j] = n
     off = w - w_d  # chattering: sign changes of w - w_d, zeros skipped
