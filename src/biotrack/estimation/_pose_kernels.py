@@ -191,6 +191,7 @@ def _offsets(l0, l1, l2, c, s, vdt, small):
     and its wraps (which would leave +-l2 as they are) are left out."""
     sl, cl = vmath.sincos_small(l2) if small else vmath.sincos(l2)
     cm1 = cl - 1.0  # exact where cl >= 0.5, so wherever l2 is small
+    # +-l0 + vdt (c cm1 -+ s sl), +-l1 + vdt (s cm1 +- c sl), the products fused into the sums
     plus = (fma(vdt, fma(c, cm1, -(s * sl)), l0), fma(vdt, fma(s, cm1, c * sl), l1), l2 if small else wrap_scalar(l2))
     minus = (fma(vdt, fma(c, cm1, s * sl), -l0), fma(vdt, fma(s, cm1, -(c * sl)), -l1), -l2 if small else wrap_scalar(-l2))
     return plus, minus

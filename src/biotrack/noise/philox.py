@@ -15,9 +15,9 @@ radii leave (the low 11 of w1 and of w3, the top 10 of the low 11 of w5, in that
     sqrt(-2 ln u) cos(2 pi t),  sqrt(-2 ln u) sin(2 pi t)
 
 (``vmath.sincos_turns``: the angle in turns, so 2 pi t is not rounded). A row takes 255 of its 256
-bits (angles of 53 bits too would take a third block: half as many rounds again). A draw is a pure function of (seed, run, k): no state is carried, runs and steps
-need no order, and a block of runs draws its rows in SIMD lanes (the multiplications are 32 x 32 -> 64
-bit).
+bits; angles of 53 bits too would take a third block, half as many rounds again. A draw is a pure
+function of (seed, run, k): no state is carried, runs and steps need no order, and a block of runs
+draws its rows in SIMD lanes (the multiplications are 32 x 32 -> 64 bit).
 
 The functions take and return ``uint64`` words (holding 32-bit values), as ``noise.pcg64`` does.
 """
