@@ -49,7 +49,6 @@ random arguments (uniform in value over the ranges given, and uniform in bits ov
 """
 
 import math
-from fractions import Fraction
 
 import numpy as np
 from llvmlite import ir
@@ -120,6 +119,8 @@ def sqrt(x):
 
 def _fma_python(a, b, c):
     """a b + c rounded once, in plain Python: the exact value as a fraction, rounded by float() (correctly)."""
+    from fractions import Fraction  # here, not at import: only NUMBA_DISABLE_JIT runs this (fractions costs 2 ms to import)
+
     a, b, c = float(a), float(b), float(c)
     if not (math.isfinite(a) and math.isfinite(b)):
         return a * b + c  # the product infinite or NaN, as a b is
