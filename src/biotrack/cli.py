@@ -160,7 +160,7 @@ def run(scenario, runs, seed, settings, as_json, save, metrics_only, plot_to, an
         if path:
             check_file(path, option, force)
     sc = load_scenario(scenario, _overrides(settings))
-    replayable = not metrics_only and sc.filter.type != "none" and sc.filter.build(sc.noise).replayable
+    replayable = not metrics_only and sc.filter.type != "none" and sc.build_filter().replayable
     resources.check_memory(sc, runs, histories=not metrics_only, consistency=replayable, runs_name="--runs")
     if metrics_only:
         with compiling():

@@ -90,7 +90,7 @@ def estimate(scenario, runs, *, histories=True, consistency=False, controller=No
     ``metrics()`` and, when asked, ``consistency()``) or streaming (``simulate_metrics``, which runs
     components outside the compiled loop through ``simulate``, ``chunk`` runs at a time)."""
     controller = scenario.controller.build() if controller is None else controller
-    filt = scenario.filter.build(scenario.noise) if filter is None else filter
+    filt = scenario.build_filter() if filter is None else filter
     compiled = _compiled(scenario, controller, filt, plant)
     times = scenario.steps + 1
     particles = PARTICLE_BYTES * getattr(filt, "particles", 0)

@@ -34,7 +34,6 @@ from .estimation import (
     SquareRootUKF,
     UnscentedKalmanFilter,
     check_covariance,
-    unicycle_pose_model,
 )
 from .plants.config import PlantConfig
 from .plants.drivetrain import Body
@@ -42,6 +41,7 @@ from .plants.faults import FaultsConfig
 from .plants.kinematic import Disturbance, KinematicPlant
 from .references import REFERENCE_TYPES, Reference
 from .robot import DifferentialDrive
+from .sensors import SensorConfig
 
 Number = float
 MAX_STEPS = 10**9
@@ -264,17 +264,21 @@ class FilterConfig:
             if getattr(self, name) is not None:
                 check_covariance(f"filter.{name}", getattr(self, name), 3)
 
-    def build(self, noise: NoiseConfig):
-        """The filter object, with noise's Q and R where this section gives none."""
+    def build(self, noise: NoiseConfig, sensor: SensorConfig = None):
+        """The filter object, with noise's Q and the sensor's R (``noise.R`` for the pose sensor) where this
+        section gives none; its measurement model the sensor's (``SensorConfig.models``: the first part's)."""
+        sensor = SensorConfig() if sensor is None else sensor
         Q = noise.Q if self.Q is None else self.Q
-        R = noise.R if self.R is None else self.R
         if self.type == "none":
             return NoFilter()
-        where = "filter.R" if self.R is not None else "filter.R (taken from noise.R)"
-        R = check_covariance(where, R, 3)
+        if self.R is not None:
+            where, R = "filter.R", self.R
+        else:
+            where, R = ("filter.R (taken from noise.R)", noise.R) if sensor.type == "pose" else ("filter.R (taken from sensor.R)", sensor.R)
+        R = check_covariance(where, R, sensor.kind.SIZE)
         if np.linalg.eigvalsh(R).min() <= 0:
             raise ValueError(f"{where} must be positive definite for the {self.type.upper()}")
-        model = unicycle_pose_model()
+        model = sensor.models()[0]
         health = {"gate_probability": self.gate_probability, "on_bad_covariance": self.on_bad_covariance}
         if self.type == "ekf":
             return ExtendedKalmanFilter(model=model, Q=Q, R=R, **health)
@@ -292,11 +296,19 @@ class FilterConfig:
         kind = SquareRootUKF if self.type == "srukf" else UnscentedKalmanFilter
         return kind(model=model, Q=Q, R=R, points=points, **health)
 
-    def initial_covariance(self, noise: NoiseConfig):
-        """P0: given, or the measurement covariance (the filter starts from the first measurement)."""
+    def initial_covariance(self, noise: NoiseConfig, sensor: SensorConfig = None, start_std=(0.0, 0.0, 0.0)):
+        """P0: given, or, where the filter starts from the first reading (the thesis's sensor), the
+        measurement covariance; where it starts from the start pose (any other sensor), the start's
+        spread (``disturbance.start_std`` squared, at least ``START_VARIANCE``)."""
         if self.P0 is not None:
             return check_covariance("filter.P0", self.P0, 3)
+        if sensor is not None and not sensor.is_thesis:
+            return np.diag(np.maximum(np.square(start_std), START_VARIANCE))
         return check_covariance("noise.R", noise.R if self.R is None else self.R, 3)
+
+
+START_VARIANCE = 1e-6
+"""The least variance of the default P0 of a filter that starts from the start pose (1 mm, 1 mrad)."""
 
 
 @dataclass(frozen=True)
@@ -362,6 +374,7 @@ class Scenario:
     faults: FaultsConfig = field(default_factory=FaultsConfig)
     limits: CommandLimits = field(default_factory=CommandLimits)
     plant_config: PlantConfig = field(default_factory=PlantConfig)  # the ``plant`` section
+    sensor: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
         start = np.asarray(self.start, dtype=float)
@@ -383,7 +396,15 @@ class Scenario:
             raise ValueError(f"T must be a whole number of steps dt, got T = {self.T!r} and dt = {self.dt!r} (T / dt = {steps:.6g})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        self.filter.build(self.noise)  # each component's own rules first, then the physical bounds
+        self.sensor.check_timing(self.dt, self.T)
+        self.filter.build(self.noise, self.sensor)  # each component's own rules first, then the physical bounds
+        if not self.sensor.reads_pose and self.filter.type == "none":
+            raise ValueError(f"filter.type 'none' runs the controller on the raw reading, which must be the pose; "
+                             f"the {self.sensor.type} sensor needs a filter")
+        if self.faults.active and not self.sensor.is_thesis:
+            raise ValueError("faults.* are injected into the pose sensor read every step, white and on time; "
+                             f"this sensor is {self.sensor.type!r} (rate {self.sensor.rate:g}, delay {self.sensor.delay:g}, "
+                             f"correlation_time {self.sensor.correlation_time:g})")
         bounds.check_scenario(self)
         if any(self.disturbance.kick) and self.disturbance.kick_time > self.T:
             raise ValueError(f"disturbance.kick_time must not exceed T, got {self.disturbance.kick_time!r} and T = {self.T!r}")
@@ -403,6 +424,15 @@ class Scenario:
         """Number of control steps, T / dt."""
         return int(round(self.T / self.dt))
 
+    def build_filter(self):
+        """The filter object of the ``filter`` section, on this scenario's sensor."""
+        return self.filter.build(self.noise, self.sensor)
+
+    @property
+    def initial_covariance(self):
+        """The filter's P0 (``FilterConfig.initial_covariance``)."""
+        return self.filter.initial_covariance(self.noise, self.sensor, self.disturbance.start_std)
+
     # ---- data in and out ---------------------------------------------------------------------
 
     @classmethod
@@ -420,7 +450,7 @@ class Scenario:
         _check_depth(doc)
         doc = dict(doc)
         sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
-                    "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits}
+                    "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits, "sensor": SensorConfig}
         robot, plant = presets.fill(doc.pop("robot", {}), doc.pop("plant", {}))
         doc.update(robot=robot)
         values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
@@ -461,6 +491,9 @@ class Scenario:
             doc["disturbance"] = _table(self.disturbance)
         if self.limits.active:
             doc["limits"] = _table(self.limits)
+        if self.sensor != SensorConfig():  # the type and the keys it changes
+            defaults = _table(SensorConfig())
+            doc["sensor"] = {k: v for k, v in _table(self.sensor).items() if k == "type" or defaults.get(k) != v}
         if self.faults.active:  # only the faults that are on
             off = _table(FaultsConfig())
             doc["faults"] = {k: v for k, v in _table(self.faults).items() if off.get(k) != v}

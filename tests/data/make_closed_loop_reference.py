@@ -22,7 +22,7 @@ def _objects(component):
     return twin(**{f.name: getattr(component, f.name) for f in dataclasses.fields(component)})
 
 
-VARIANTS = {f"{n}": (n, {}) for n in biotrack.shipped_scenarios()}
+VARIANTS = {f"{n}": (n, {}) for n in biotrack.shipped_scenarios() if biotrack.load_scenario(n).sensor.is_thesis}
 VARIANTS.update({
     "line-noise+ekf": ("line-noise", {"filter.type": "ekf"}),
     "line-noise+backstepping": ("line-noise", {"controller.type": "backstepping"}),

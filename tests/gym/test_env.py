@@ -173,7 +173,16 @@ def test_one_seed_for_the_vector_env_gives_the_runs_of_one_simulation():
     np.testing.assert_array_equal(info["run"], [3, 4, 5])
 
 
-@pytest.mark.parametrize("scenario", biotrack.shipped_scenarios())
+THESIS_SENSOR = [name for name in biotrack.shipped_scenarios() if biotrack.load_scenario(name).sensor.is_thesis]
+
+
+@pytest.mark.parametrize("scenario", [name for name in biotrack.shipped_scenarios() if name not in THESIS_SENSOR])
+def test_a_scenario_of_another_sensor_is_refused_naming_it(scenario):
+    with pytest.raises(ValueError, match="the environment reads the thesis's sensor"):
+        TrackingEnv(scenario)
+
+
+@pytest.mark.parametrize("scenario", THESIS_SENSOR)
 @pytest.mark.parametrize("action", ["residual", "direct"])
 def test_every_shipped_scenario_makes_an_env_whose_observations_stay_in_their_box(scenario, action):
     env = TrackingEnv(scenario, overrides={"T": 0.2}, action=action)

@@ -17,8 +17,10 @@ DATA = np.load(Path(__file__).parents[1] / "data" / "closed_loop_reference.npz")
 META = json.loads(str(DATA["_meta"]))
 
 
-def test_every_shipped_scenario_is_stored():
-    assert set(biotrack.shipped_scenarios()) <= set(META["variants"])
+def test_every_shipped_scenario_on_the_thesis_sensor_is_stored():
+    """The compiled cycle reads the thesis's sensor; the others run through the object path alone."""
+    thesis = {name for name in biotrack.shipped_scenarios() if biotrack.load_scenario(name).sensor.is_thesis}
+    assert {"line-4", "line-noise", "circle-noise", "high-noise"} <= thesis <= set(META["variants"])
 
 
 @pytest.mark.parametrize("key", sorted(META["variants"]))

@@ -159,7 +159,7 @@ def consistency(result, probability=0.95):
     sc = Scenario.from_dict(result.scenario, source=repr(result.name))
     if sc.filter.type == "none":
         raise ValueError(f"scenario {result.name!r}: consistency needs a filter (filter.type is 'none')")
-    filt = sc.filter.build(sc.noise)
+    filt = sc.build_filter()
     if not filt.replayable:
         raise ValueError(f"scenario {result.name!r}: consistency re-runs the filter from the stored estimate and covariance, "
                          f"and the {sc.filter.type} filter carries more state than that")

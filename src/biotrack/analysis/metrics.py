@@ -26,14 +26,23 @@ def _sign_changes_per_second(u, dt):
     return np.asarray(changes, dtype=float) / (u.shape[1] * dt)
 
 
+def _rms(d):
+    """sqrt(mean(d)) along each run over the steps where d is not NaN (as ``np.nanmean``); NaN, without a
+    warning, where every step is."""
+    present = ~np.isnan(d)
+    count = present.sum(axis=1)
+    total = np.where(present, d, 0.0).sum(axis=1)
+    return np.sqrt(np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0))
+
+
 def _position_rmse(a, b):
-    """Over the steps where both are finite (a dropped measurement is NaN)."""
-    return np.sqrt(np.nanmean(np.sum((a[..., :2] - b[..., :2]) ** 2, axis=-1), axis=1))
+    """Over the steps where both are finite (a dropped measurement is NaN; a sensor may read no position)."""
+    return _rms(np.sum((a[..., :2] - b[..., :2]) ** 2, axis=-1))
 
 
 def _heading_rmse(a, b):
     d = np.asarray(wrap_angle(a[..., 2] - b[..., 2]))
-    return np.sqrt(np.nanmean(d**2, axis=1))
+    return _rms(d**2)
 
 
 METRICS = {
@@ -71,7 +80,8 @@ on a plant without these signals (the kinematic plant) has none of these metrics
 
 MAY_BE_UNDEFINED = ("measurement_rmse", "measurement_heading_rmse", "command_roughness")
 """Metrics that have no value (NaN) in some sound runs: the raw measurement's errors when every reading
-after the first was dropped, and the roughness of a run of one step (no change of command to measure)."""
+after the first was dropped or the sensor reads no pose (landmarks; a position sensor reads no heading), and
+the roughness of a run of one step (no change of command to measure)."""
 
 UNITS = {
     "peak_speed": "m/s",

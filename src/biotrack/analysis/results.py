@@ -9,7 +9,7 @@ import numpy as np
 
 _SIGNAL = "signal:"  # the prefix of a plant signal's array in a saved result
 _FORMAT = "biotrack-result-1"
-_OPTIONAL = ("v_s", "measurement_status", "injected_faults")
+_OPTIONAL = ("v_s", "measurement_status", "injected_faults", "readings")
 _FINITE = ("time", "reference", "v_d", "w_d", "true_pose", "estimate", "covariance", "v", "w", "wheel_speeds", "v_s")
 """Arrays that hold no NaN in a sound result (a measurement may: a dropped reading is NaN)."""
 _IN_LOOP_ORDER = ("v", "w", "v_s", "wheel_speeds", "true_pose", "estimate", "covariance")
@@ -29,6 +29,7 @@ def _layout(runs, steps):
         "estimate": ((runs, times, 3), "f"), "covariance": ((runs, times, 3, 3), "f"), "v": ((runs, steps), "f"),
         "w": ((runs, steps), "f"), "wheel_speeds": ((runs, steps, 2), "f"), "v_s": ((runs, steps), "f"),
         "measurement_status": ((runs, times), "b"), "injected_faults": ((runs, times), "b"),
+        "readings": ((runs, times, None, None), "f"),  # (parts, m): the sensor's (checked against the scenario)
     }
 
 
@@ -61,6 +62,10 @@ measurement, which starts the filter, is "used". ``injected_faults`` (runs, step
 the flags of the sensor faults injected into each measurement (``biotrack.plants.faults``: OUTLIER,
 DROPOUT, STUCK, BIAS), or is None when the scenario injects none. ``plant_signals`` holds the
 plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants.protocol``).
+``readings`` (runs, steps + 1, parts, m) holds what a sensor other than the thesis's read, each sample's
+parts (one, or one per landmark: (range, bearing)), NaN where nothing was read; ``measurement`` is then
+the pose it read (NaN where it reads none: the heading of a position, all of a landmark reading). None
+for the thesis's sensor, whose reading is ``measurement``.
     """
 
     scenario: dict
@@ -81,6 +86,7 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
     measurement_status: np.ndarray | None = None
     injected_faults: np.ndarray | None = None
     plant_signals: dict = field(default_factory=dict)
+    readings: np.ndarray | None = None
 
     @property
     def name(self):
@@ -232,7 +238,7 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
             layout = _layout(runs, steps)
             for name, (shape, dtype) in headers.items():
                 want, kind = layout.get(name, ((runs, steps), "f"))  # a plant signal: one value per step
-                if shape != want:
+                if len(shape) != len(want) or any(w is not None and s != w for s, w in zip(shape, want)):
                     fail(f"{name} has shape {shape}; {runs} runs of {steps} steps give {want}")
                 if (kind == "f" and dtype != np.float64) or (kind == "b" and dtype != np.int8) or (kind == "i" and dtype.kind not in "iu"):
                     fail(f"{name} has dtype {dtype}")
@@ -245,6 +251,10 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
             fail(str(exc))
         if sc.steps != steps:
             fail(f"its scenario has {sc.steps} steps, its arrays {steps}")
+        if ("readings" in arrays) == sc.sensor.is_thesis:
+            fail(f"its scenario's {sc.sensor.type} sensor {'keeps no' if sc.sensor.is_thesis else 'needs its'} readings")
+        if "readings" in arrays and arrays["readings"].shape[2:] != (len(sc.sensor.parts()), sc.sensor.kind.SIZE):
+            fail(f"readings has shape {arrays['readings'].shape}; its scenario's sensor reads {len(sc.sensor.parts())} x {sc.sensor.kind.SIZE} a sample")
         for name in _FINITE:
             if name in arrays and not np.all(np.isfinite(arrays[name])):
                 fail(f"{name} holds non-finite values")

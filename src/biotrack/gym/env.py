@@ -64,7 +64,11 @@ class _Robots:
         sc = load_scenario(scenario, dict(overrides) if overrides else None)
         if action not in ACTIONS:
             raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}, got {action!r}")
-        controller, filt = sc.controller.build(), sc.filter.build(sc.noise)
+        controller, filt = sc.controller.build(), sc.build_filter()
+        if not sc.sensor.is_thesis:
+            raise ValueError(f"scenario {sc.name!r}: the environment reads the thesis's sensor (sensor.type 'pose', every step, white, "
+                             f"on time); this one is {sc.sensor.type!r} (rate {sc.sensor.rate:g} Hz, delay {sc.sensor.delay:g} s, "
+                             f"correlation_time {sc.sensor.correlation_time:g} s)")
         if not cycle.compiled_path(controller, filt, sc.plant):
             raise ValueError(f"scenario {sc.name!r}: controller.type {sc.controller.type!r} with filter.type {sc.filter.type!r} has no compiled "
                              "cycle; the environment runs the compiled cycle only (controllers other than mpc, filters none, ekf or ukf)")
@@ -90,7 +94,7 @@ class _Robots:
         high = np.array([max_error, max_error, math.pi, v_max, w_max, v_max, w_max])
         scale = np.array(scale_residual if action == "residual" else [v_max, w_max])
         self.T = compiled.Task(action == "residual", scale, high, np.array(weights), max_error, float(controller.soft_start_tau))
-        self.P0 = pose.sym6(sc.filter.initial_covariance(sc.noise))
+        self.P0 = pose.sym6(sc.initial_covariance)
         self.high = high.astype(np.float32)
         self.R = compiled.robots(n, len(seed_words(sc.seed)), self.W.state_size, n)
         self._seeds(sc.seed, 0)

@@ -367,7 +367,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         np.ascontiguousarray(ref.v_d, dtype=float),
         np.ascontiguousarray(ref.w_d, dtype=float),
         _soft_start_series(time, float(controller.soft_start_tau)),
-        pose.sym6(sc.filter.initial_covariance(sc.noise)),
+        pose.sym6(sc.initial_covariance),
         hist,
         out,
     )

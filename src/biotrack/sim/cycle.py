@@ -24,6 +24,7 @@ predicate that says which path runs.
 Arguments follow one order everywhere: time, state, input, step (``docs/architecture.md``).
 """
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -35,6 +36,7 @@ from ..control.base import condition_error
 from ..control.compiled import law
 from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
+from ..estimation.health import MISSING
 from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half at the object level, beside command_objects)
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, run_state, standard_normal
@@ -243,13 +245,16 @@ def estimate(kind, p, x, P, v, w, dt, z):
 # ---- the object level: components of the user's own ---------------------------------------------
 
 
-def compiled_path(controller, filt, plant=None, reference=None):
+def compiled_path(controller, filt, plant=None, reference=None, sensor=None):
     """True when every component has a ``Spec`` (the compiled cycle runs it), else the object path runs.
 
     The one predicate for ``simulate``, ``simulate_metrics`` and ``Tracker`` (which passes its
-    reference, whose kernel it needs, and no plant).
+    reference, whose kernel it needs, and no plant). The compiled cycle reads the thesis's sensor
+    (``SensorConfig.is_thesis``; None: that sensor); any other runs through the object path.
     """
     if spec_of(controller) is None or spec_of(filt) is None:
+        return False
+    if sensor is not None and not sensor.is_thesis:
         return False
     if plant is not None and spec_of(plant) is None:
         return False
@@ -266,6 +271,75 @@ def command_objects(controller, limits, t, ref, x, state, u_prev, dt, elapsed):
     if limits.active:
         v, w = limits.apply(v, w, u_prev[:, 0], u_prev[:, 1], elapsed)
     return np.asarray(v, dtype=float), np.asarray(w, dtype=float), state
+
+
+def sensor_filters(filt, sensor):
+    """The filter once per part of the sensor's sample: the filter itself for the pose sensor (its own
+    model reads the pose), else copies of it on each part's measurement model (``SensorConfig.models``:
+    the sensor's h with that part's parameters, a landmark's position)."""
+    if sensor.type == "pose":
+        return [filt]
+    if not (dataclasses.is_dataclass(filt) and hasattr(filt, "model")):
+        raise ValueError(f"the {sensor.type} sensor needs a filter with a measurement model (a dataclass with a model "
+                         f"field, as the built-in filters): {type(filt).__name__} has none")
+    return [dataclasses.replace(filt, model=model) for model in sensor.models()]
+
+
+def _fused(filters, belief, z):
+    """Correct ``belief`` with the sample z (runs, parts, m), one part after the other, each by its
+    filter; the status of the sample: what was done with each part (MISSING only when every part was)."""
+    done, missing = np.zeros(belief.runs, dtype=np.int8), np.ones(belief.runs, dtype=bool)
+    for i, filt in enumerate(filters):
+        belief = filt.update_state(belief, z[:, i])
+        done |= belief.status & ~np.int8(MISSING)
+        missing &= (belief.status & MISSING) != 0
+    return dataclasses.replace(belief, status=done | np.where(missing, np.int8(MISSING), np.int8(0)))
+
+
+class SensorFusion:
+    """The filter's half at the object level for a sensor with its own timing (``biotrack.sensors``).
+
+    A sample's readings are corrected one by one (``sensor_filters``). A reading ``delay`` steps late is
+    fused at the time it was taken: the fusion keeps a lagged belief, at the time of the newest reading
+    that has arrived and with every reading up to it fused, and the estimate the controller sees is that
+    belief predicted forward through the commands sent since (exact: the estimate is the one the filter
+    would have had with the readings on time, less those still on their way). With no delay this is
+    predict-then-update, as ``estimate_objects``.
+    """
+
+    def __init__(self, filters, delay, dt):
+        self.filters, self.delay, self.dt = filters, int(delay), dt
+        self.commands, self.samples = [], {}
+
+    def start(self, belief, z0):
+        """The belief at time 0 from the prior ``belief`` and the first sample z0 (fused if it is on time)."""
+        self.samples[0], self.lagged, self.fused = z0, belief, -1  # ``fused``: the time of ``lagged``'s newest reading
+        return self._advance(0)
+
+    def step(self, s, u, z):
+        """The belief at step s, after the command u (runs, 2) of step s - 1 and with the sample z taken at s."""
+        self.commands.append(u)
+        self.samples[s] = z
+        return self._advance(s)
+
+    def _predict(self, belief, k):
+        return self.filters[0].predict_state(belief, self.commands[k], self.dt)
+
+    def _advance(self, s):
+        j = s - self.delay  # the time of the sample that arrives now
+        status = np.full(self.lagged.runs, MISSING, dtype=np.int8)
+        if j >= 0:
+            lagged = self.lagged if j == 0 else self._predict(self.lagged, j - 1)
+            status = lagged.status if j > 0 else np.zeros_like(status)
+            if np.all(np.isfinite(lagged.x)) and np.all(np.isfinite(lagged.P)):  # else left as it is: the caller stops the robot
+                lagged = _fused(self.filters, lagged, self.samples.pop(j))
+            status = status | lagged.status
+            self.lagged, self.fused = lagged, j
+        belief = self.lagged
+        for k in range(max(self.fused, 0), s):
+            belief = self._predict(belief, k)
+            status = status | belief.status
+        return dataclasses.replace(belief, status=status)
 
 
 @jit_inline

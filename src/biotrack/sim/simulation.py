@@ -26,11 +26,13 @@ from ..control import check_controller
 from ..control.limits import MAX_SPEED, MAX_TURN_RATE
 from ..estimation.base import NoFilter
 from ..estimation.health import REPAIRED, STOPPED, CovarianceRepairWarning, RobotStoppedWarning, StepStatus, check_bad_covariance
+from ..geometry import wrap_angle
 from ..noise.pcg64 import seed_words
 from ..plants.protocol import check_plant
 from ..plants.signals import FIRST as FIRST_SIGNAL
 from ..progress import progress_bar
 from ..scenario import Scenario, load_scenario
+from ..sensors import Readings
 from ..specs import spec_of
 from . import batch, cycle, streaming
 
@@ -77,23 +79,26 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     time = np.arange(steps + 1) * dt
     ref = sc.reference.sample(time)
     controller = sc.controller.build() if controller is None else check_controller(controller)
-    filt = sc.filter.build(sc.noise) if filter is None else filter
+    filt = sc.build_filter() if filter is None else filter
     plant = sc.plant if plant is None else check_plant(plant)
     _check_start_covariance(sc, filt)
-    if cycle.compiled_path(controller, filt, plant):
+    readings = None
+    if cycle.compiled_path(controller, filt, plant, sensor=sc.sensor):
         *hist, recorded = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
         _check_covariances(filt, hist[7])
         signals = {name: np.ascontiguousarray(recorded[..., j]) for j, name in enumerate(plant.signals)}
     else:
-        hist, signals = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
+        hist, signals, readings = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
     _check_stopped(controller, ids, hist[7], dt)
-    return _result(sc, seed, ids, time, ref, controller, hist, signals)
+    return _result(sc, seed, ids, time, ref, controller, hist, signals, readings)
 
 
 def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
     """The loop over steps through the objects; the histories as ``batch.run_batch`` gives them, and the
     plant's signals. A plant with a ``Spec`` is stepped with the sensor by the compiled world, one of
-    the user's own through its methods, the sensor reading its pose."""
+    the user's own through its methods, the sensor reading its pose. A sensor other than the thesis's
+    (``SensorConfig.is_thesis``) reads through ``sensors.Readings`` and is fused by ``cycle.SensorFusion``;
+    its readings (runs, steps + 1, parts, m) are returned as well (else None)."""
     n, steps, dt = ids.size, sc.steps, sc.dt
     W = cycle.world(sc, plant)
     compiled_plant = spec_of(plant) is not None
@@ -116,9 +121,22 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         states = plant.start(0.0, cycle.start_poses(W, words, run_ids), seed, ids)
         pose[:, 0] = _poses(plant, states, n)
         meas[:, 0], x0 = cycle.first_readings(W, words, run_ids, pose[:, 0], gens, held)
-    P0 = np.broadcast_to(sc.filter.initial_covariance(sc.noise), (n, 3, 3))
+    reader, readings, fusion = None, None, None
+    if not sc.sensor.is_thesis:  # the sensor's own readings, and the filter starts from the start pose
+        reader = Readings(sc.sensor, sc.sensor.R_matrix(sc.noise.R), sc.disturbance.measurement_dof, seed, ids, steps, dt)
+        readings = np.empty((n, steps + 1, *reader.shape))
+        readings[:, 0] = reader.read(0, pose[:, 0])
+        meas[:, 0] = sc.sensor.kind.as_pose(readings[:, 0])
+        x0 = np.asarray(sc.start) + np.asarray(sc.disturbance.estimate_offset)
+        x0 = np.tile([x0[0], x0[1], wrap_angle(x0[2])], (n, 1))
+        fusion = cycle.SensorFusion(cycle.sensor_filters(filt, sc.sensor), sc.sensor.delay_steps(dt), dt)
+    P0 = np.broadcast_to(sc.initial_covariance, (n, 3, 3))
     belief = filt.start(x0, P0, seed=seed, runs=ids)
-    est[:, 0], cov[:, 0], status[:, 0] = belief.x, belief.P, StepStatus.USED
+    status[:, 0] = StepStatus.USED
+    if fusion is not None:
+        belief = fusion.start(belief, readings[:, 0])
+        status[:, 0] = belief.status
+    est[:, 0], cov[:, 0] = belief.x, belief.P
     state = controller.initial_state(n)
     u = np.zeros((n, 2))  # the previous command: the robot is at rest before the first
     stopped = np.zeros(n, dtype=bool)
@@ -143,9 +161,14 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
                 signals[name][:, k] = values
         if injected.size:
             injected[:, k + 1] = flags
-        belief = cycle.estimate_objects(filt, belief, u, dt, meas[:, k + 1])
+        if fusion is None:
+            belief = cycle.estimate_objects(filt, belief, u, dt, meas[:, k + 1])
+        else:
+            readings[:, k + 1] = reader.read(k + 1, pose[:, k + 1])
+            meas[:, k + 1] = sc.sensor.kind.as_pose(readings[:, k + 1])
+            belief = fusion.step(k + 1, u, readings[:, k + 1])
         est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status | np.where(stopped, STOPPED, 0)
-    return (pose, meas, est, cov, v, w, v_s, status, injected), signals
+    return (pose, meas, est, cov, v, w, v_s, status, injected), signals, readings
 
 
 def _poses(plant, state, runs):
@@ -167,7 +190,7 @@ def _check_start_covariance(sc, filt):
     if isinstance(filt, NoFilter):
         return
     try:
-        np.linalg.cholesky(sc.filter.initial_covariance(sc.noise))
+        np.linalg.cholesky(sc.initial_covariance)
     except np.linalg.LinAlgError:
         warnings.warn("filter.P0 is not positive definite (a zero or a dependent variance): the filter starts from it repaired "
                       "(symmetrised, eigenvalues clipped, jitter added); give a positive definite filter.P0 to start from it as it is",
@@ -186,7 +209,7 @@ def _check_stopped(controller, ids, status, dt):
                       RobotStoppedWarning, stacklevel=3)
 
 
-def _result(sc, seed, ids, time, ref, controller, histories, signals):
+def _result(sc, seed, ids, time, ref, controller, histories, signals, readings=None):
     pose, meas, est, cov, v, w, v_s, status, injected = histories
     return SimResult(
         scenario=sc.to_dict(),
@@ -207,6 +230,7 @@ def _result(sc, seed, ids, time, ref, controller, histories, signals):
         measurement_status=status,
         injected_faults=injected if sc.faults.active else None,
         plant_signals=signals,
+        readings=readings,
     )
 
 
@@ -223,8 +247,8 @@ def simulate_metrics(scenario: "Scenario | str | os.PathLike", runs: "int | Sequ
     sc, ids, seed = _setup(scenario, runs, seed)
     resources.check_memory(sc, ids.size, histories=False, chunk=chunk)
     controller = sc.controller.build()
-    filt = sc.filter.build(sc.noise)
-    compiled = cycle.compiled_path(controller, filt, sc.plant)
+    filt = sc.build_filter()
+    compiled = cycle.compiled_path(controller, filt, sc.plant, sensor=sc.sensor)
     size = chunk if not compiled else (ids.size if progress in (None, False) else max(PART, -(-ids.size // 100)))
     ref = sc.reference.sample(np.arange(sc.steps + 1) * sc.dt) if compiled else None
     parts, finished = [], 0

@@ -1,0 +1,215 @@
+"""The ``sensor`` section of a scenario, and the readings a sensor gives as a batch of runs goes.
+
+A sensor kind is a module of this package (``pose``, ``position``, ``landmarks``) that writes its
+h(x, params) -> z and its Jacobian H once, with the angle components of z (their residuals wrapped),
+the readings one sample holds (``parts``: one, or one per landmark, each with h's parameters) and
+which of them a robot at a pose gets (``readable``). The same h makes the simulated readings
+(``Readings``) and drives the filter (``SensorConfig.models``: one measurement model per part), so no
+filter knows a sensor by name.
+
+Timing: ``rate`` (Hz; 0: a reading every step) samples the sensor on its own clock (a step reads when
+a sample time falls in it); ``delay`` (s, a whole number of steps) is how late a reading reaches the
+filter. Noise, per reading: Gaussian with covariance R; Student-t with ``disturbance.measurement_dof``
+degrees of freedom (the Gaussian vector scaled by sqrt((nu - 2) / chi2_nu), same covariance);
+``correlation_time`` tau (s) makes it a first-order Gauss-Markov process from sample to sample,
+e_j = a e_{j-1} + sqrt(1 - a^2) w_j with a = exp(-(t_j - t_{j-1}) / tau) (the same variance, a
+lag-one autocorrelation of a); ``range_std_slope`` (landmarks) adds slope * range to the range's
+standard deviation.
+"""
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..checks import check_covariance
+from ..estimation.models import StateSpaceModel, unicycle_pose_model
+from ..geometry import POSE_ANGLES, TWO_PI, wrap_angle
+from ..robot import unicycle_jacobian, unicycle_model
+from . import landmarks, pose, position
+
+KINDS = {module.NAME: module for module in (pose, position, landmarks)}
+"""The sensor kinds by ``sensor.type``."""
+MAX_LANDMARKS = 64
+"""The most landmarks a map may have."""
+STREAM = 7
+"""The sensor's own random stream of a run (beside the world's, ``sim.cycle``)."""
+
+
+def kind_module(name):
+    """The module of the sensor kind ``name``; an unknown kind raises, naming the kinds there are."""
+    if name not in KINDS:
+        raise ValueError(f"sensor.type must be one of {', '.join(KINDS)}, got {name!r}")
+    return KINDS[name]
+
+
+def _number(key, value, rule, ok):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not ok(value):
+        raise ValueError(f"sensor.{key} must be {rule}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """``sensor``: what reads the robot, how often, how late and with what noise (``biotrack.sensors``).
+
+    ``type``: "pose" (the thesis's: the full pose, its noise ``noise.R``), "position" ((x, y);
+    ``R`` a variance or [var_x, var_y], m^2) or "landmarks" (range and bearing to each of
+    ``landmarks`` = [[x, y], ...] seen within ``max_range`` (m; None: unbounded) and the
+    ``field_of_view`` (rad, centred ahead); ``R`` = [var_range, var_bearing]). ``rate`` (Hz, 0: every
+    step), ``delay`` (s), ``correlation_time`` (s, 0: white) and ``range_std_slope`` (landmarks) as
+    this module says.
+    """
+
+    type: str = "pose"
+    R: Any = None
+    landmarks: Any = None
+    max_range: float = None
+    field_of_view: float = TWO_PI
+    rate: float = 0.0
+    delay: float = 0.0
+    correlation_time: float = 0.0
+    range_std_slope: float = 0.0
+    TYPES: ClassVar[tuple] = tuple(KINDS)
+
+    def __post_init__(self):
+        kind = kind_module(self.type)
+        _number("rate", self.rate, "a rate >= 0 (Hz; 0: a reading every step)", lambda v: v >= 0)
+        _number("delay", self.delay, "a time >= 0 (s)", lambda v: v >= 0)
+        _number("correlation_time", self.correlation_time, "a time >= 0 (s; 0: white noise)", lambda v: v >= 0)
+        _number("range_std_slope", self.range_std_slope, "a slope >= 0 (m of standard deviation per m of range)", lambda v: v >= 0)
+        if kind is pose:
+            if self.R is not None:
+                raise ValueError("sensor.R is the position and landmark sensors' noise; the pose sensor's is noise.R")
+        elif self.R is None:
+            raise ValueError(f"sensor.R is required for the {self.type} sensor: its {'[var_range, var_bearing]' if kind is landmarks else 'variance (m^2)'}")
+        else:
+            self.R_matrix(None)
+        if kind is landmarks:
+            self._check_map()
+        else:
+            for key, default in (("landmarks", None), ("max_range", None), ("field_of_view", TWO_PI), ("range_std_slope", 0.0)):
+                if getattr(self, key) != default:
+                    raise ValueError(f"sensor.{key} is read by the landmarks sensor only (sensor.type is {self.type!r})")
+
+    def _check_map(self):
+        marks = self.landmarks
+        if marks is None:
+            raise ValueError("sensor.landmarks is required for the landmarks sensor: the map, [[x, y], ...] (m)")
+        rule = f"a list of 1 to {MAX_LANDMARKS} landmarks [x, y] of finite numbers (m)"
+        if not isinstance(marks, (list, tuple)) or not 1 <= len(marks) <= MAX_LANDMARKS:
+            raise ValueError(f"sensor.landmarks must be {rule}, got {marks!r}")
+        for i, mark in enumerate(marks):
+            if not (isinstance(mark, (list, tuple)) and len(mark) == 2
+                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9 for v in mark)):
+                raise ValueError(f"sensor.landmarks[{i}] must be a landmark [x, y] of finite numbers of at most 1e9 (m), got {mark!r}")
+        object.__setattr__(self, "landmarks", [[float(v) for v in mark] for mark in marks])
+        if self.max_range is not None:
+            _number("max_range", self.max_range, "a range > 0 (m), or left out for no limit", lambda v: 0 < v)
+        _number("field_of_view", self.field_of_view, "an angle in (0, 2 pi] (rad)", lambda v: 0 < v <= TWO_PI)
+
+    @property
+    def kind(self):
+        """The module of this sensor's kind."""
+        return KINDS[self.type]
+
+    @property
+    def is_thesis(self):
+        """The thesis's sensor: the pose, every step, white noise, on time (the compiled cycle's)."""
+        return self.type == "pose" and self.rate == 0 and self.delay == 0 and self.correlation_time == 0
+
+    @property
+    def reads_pose(self):
+        """True when a reading is the whole pose (a controller can run on it without a filter)."""
+        return self.type == "pose"
+
+    def R_matrix(self, noise_R):
+        """The covariance of one reading: ``noise_R`` (3x3, ``noise.R``) for the pose sensor, else ``sensor.R``."""
+        if self.kind is pose:
+            return check_covariance("noise.R", noise_R, 3)
+        return check_covariance("sensor.R", self.R, self.kind.SIZE, allow_singular=False)
+
+    def parts(self):
+        """h's parameters of each reading of one sample (one, or one per landmark)."""
+        return self.kind.parts(self)
+
+    def models(self):
+        """One measurement model per part: the unicycle (2.50) with this sensor's h, its Jacobian and angles."""
+        if self.kind is pose:
+            return [unicycle_pose_model()]
+        k = self.kind
+        base = StateSpaceModel(f=unicycle_model, h=k.h, F=unicycle_jacobian, H=k.H, n=3, m=k.SIZE, nu=2,
+                               state_angles=POSE_ANGLES, meas_angles=k.ANGLES)
+        return [replace(base, params=params) for params in self.parts()]
+
+    def check_timing(self, dt, T):
+        """Raise when the rate or the delay does not fit the scenario's step dt and horizon T."""
+        if self.rate > 1.0 / dt * (1 + 1e-9):
+            raise ValueError(f"sensor.rate must be at most 1 / dt = {1.0 / dt:g} Hz (a reading a step), got {self.rate!r}")
+        if self.delay > T:
+            raise ValueError(f"sensor.delay must not exceed T = {T!r} s, got {self.delay!r}")
+        steps = self.delay / dt
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+            raise ValueError(f"sensor.delay must be a whole number of steps dt = {dt!r} s, got {self.delay!r}")
+
+    def delay_steps(self, dt):
+        return int(round(self.delay / dt))
+
+    def due(self, steps, dt):
+        """Which steps 0..steps take a sample (steps + 1,): every one at rate 0, else those in which a
+        sample time i / rate falls (step 0 always)."""
+        if self.rate == 0:
+            return np.ones(steps + 1, dtype=bool)
+        count = np.floor(np.arange(steps + 1) * dt * self.rate + 1e-9)
+        return np.concatenate([[True], count[1:] > count[:-1]])
+
+
+class Readings:
+    """The readings of a batch of runs, sample by sample: z = h(p) + e where the sensor sees.
+
+    The unit errors of every sample of a run are drawn when the batch starts from the run's own
+    stream (seed, run id, ``STREAM``), so run i reads the same numbers alone as in any batch; a reading
+    not taken (not due, or a landmark not seen) is NaN.
+    """
+
+    def __init__(self, config: SensorConfig, R, dof, seed, run_ids, steps, dt):
+        self.config, self.kind = config, config.kind
+        self.due = config.due(steps, dt)
+        self.sample = np.cumsum(self.due) - 1
+        times = np.flatnonzero(self.due) * dt
+        parts, m = len(config.parts()), self.kind.SIZE
+        self.L = np.linalg.cholesky(np.asarray(R, dtype=float))
+        unit = np.empty((len(run_ids), times.size, parts, m))
+        tau = config.correlation_time
+        a = np.exp(-np.diff(times) / tau) if tau > 0 else None
+        for i, run in enumerate(run_ids):
+            rng = np.random.default_rng([int(seed), int(run), STREAM])
+            w = rng.standard_normal((times.size, parts, m))
+            if dof > 0:
+                w *= np.sqrt((dof - 2.0) / rng.chisquare(dof, (times.size, parts)))[..., None]
+            if a is not None:  # e_j = a e_{j-1} + sqrt(1 - a^2) w_j, stationary from e_0 = w_0
+                for j in range(1, times.size):
+                    w[j] = a[j - 1] * w[j - 1] + math.sqrt(1.0 - a[j - 1] ** 2) * w[j]
+            unit[i] = w
+        self.unit = unit
+
+    @property
+    def shape(self):
+        """(parts, m): the readings of one sample."""
+        return self.unit.shape[2:]
+
+    def read(self, k, poses):
+        """The sample of step k from the true poses (runs, 3): (runs, parts, m), NaN where none is taken."""
+        out = np.full((poses.shape[0], *self.shape), np.nan)
+        if not self.due[k]:
+            return out
+        clean = self.kind.expected(self.config, poses)
+        seen = self.kind.readable(self.config, poses, clean)
+        u = self.unit[:, self.sample[k]]
+        z = clean + u @ self.L.T
+        if self.config.range_std_slope:
+            z[..., 0] += self.config.range_std_slope * clean[..., 0] * u[..., 0]
+        angles = self.kind.ANGLES
+        z[..., angles] = wrap_angle(z[..., angles])
+        out[seen] = z[seen]
+        return out
