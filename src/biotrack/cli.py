@@ -111,8 +111,10 @@ def main():
 @main.command("list")
 def list_scenarios():
     """List the shipped scenarios (the thesis's experiments)."""
-    for name in shipped_scenarios():
-        click.echo(f"{name:14s} {load_scenario(name).description}")
+    names = shipped_scenarios()
+    width = max(map(len, names))
+    for name in names:
+        click.echo(f"{name:{width}s} {load_scenario(name).description}")
 
 
 @main.command()

@@ -81,3 +81,13 @@ def test_without_ffmpeg_an_mp4_is_refused_with_what_to_install(noisy, tmp_path, 
     with pytest.raises(ValueError, match=r"pip install 'biotrack\[anim\]'"):
         noisy.animate(tmp_path / "x.mp4")
     assert not any(tmp_path.iterdir())
+
+
+def test_a_landmark_runs_figure_draws_the_map_and_what_was_read():
+    r = biotrack.simulate(biotrack.load_scenario("line-landmarks", {"T": 3.0}), runs=1)
+    fig = r.plot()
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    seen = int(np.isfinite(r.readings[0, :, :, 0]).any(axis=0).sum())
+    assert f"landmark seen ({seen})" in labels and f"landmark not seen ({5 - seen})" in labels
+    assert f"readings ({int(np.isfinite(r.readings[0, :, :, 0]).sum())})" in labels
+    assert "measurement z" not in labels  # a landmark sensor reads no pose

@@ -133,7 +133,7 @@ def _velocities(ax_w, ax_v, traces, widths):
         ax.grid(alpha=0.3)
 
 
-def experiment_figure(title, traces, equal_aspect=False, zoom=None):
+def experiment_figure(title, traces, equal_aspect=False, zoom=None, on_position=None):
     """The thesis's three panels: (a) position, (b) angular velocity, (c) linear velocity.
 
     The reference (P_d and the feed-forward ω_d, v_d of (2.57)-(2.58)) is drawn dashed in black; each
@@ -141,6 +141,7 @@ def experiment_figure(title, traces, equal_aspect=False, zoom=None):
     ``measurement`` the raw measurements z as grey dots and with ``estimate`` the filter's estimate
     dotted. With a ``zoom`` the figure has two rows: (a), a close-up of (a) and (d) each trace's distance
     to the reference; (b), (c) and (e) the estimation error |p̂ − p| beside the raw |z − p|.
+    ``on_position(ax)`` draws more on panel (a) before the legend is made (a sensor's landmarks).
     """
     if zoom is None:
         fig = _figure(15, 5.2)
@@ -155,6 +156,8 @@ def experiment_figure(title, traces, equal_aspect=False, zoom=None):
     _positions(ax_p, traces, widths, estimates=zoom is None)
     ax_p.plot(*first.true_pose[traces[0].run, 0, :2], "ks", ms=6, mfc="none", label="robot start", zorder=5)
     _velocities(ax_w, ax_v, traces, widths)
+    if on_position is not None:
+        on_position(ax_p)
     if equal_aspect:
         ax_p.set_aspect("equal", adjustable="datalim")
     ax_p.set_title("(a) position", fontsize=10)

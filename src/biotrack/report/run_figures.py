@@ -41,10 +41,36 @@ def plot_run(result, run=0, title=None):
     estimate. Returns a matplotlib Figure."""
     run = _check_run(result, run)
     filtered = _filter_type(result) != "none"
-    trace = Trace(_label(result), result, measurement=_noisy(result), estimate=filtered, run=run)
+    measured = _noisy(result) and bool(np.isfinite(result.measurement[run]).any())  # a landmark sensor reads no pose
+    trace = Trace(_label(result), result, measurement=measured, estimate=filtered, run=run)
     what = f"filter {_filter_type(result)}" if filtered else "no filter"
+    sensor = result.scenario.get("sensor", {})
+    if sensor.get("type", "pose") != "pose":
+        what += f", {sensor['type']} sensor" + (f" at {sensor['rate']:g} Hz" if sensor.get("rate") else "")
     title = title or f"{result.name}: {_label(result)} controller, {what}, run {result.run_ids[run]} (seed {result.seed})"
-    return experiment_figure(title, [trace], equal_aspect=_closed_path(result))
+    landmarks = sensor.get("landmarks") if result.readings is not None else None
+    draw = (lambda ax: draw_landmarks(ax, result, run)) if landmarks else None
+    return experiment_figure(title, [trace], equal_aspect=_closed_path(result), on_position=draw)
+
+
+def draw_landmarks(ax, result, run, upto=None):
+    """The map's landmarks on ``ax``: those run ``run`` saw filled, the others hollow, and a thin line of
+    sight from the robot to each landmark it read, at every reading (up to step ``upto``)."""
+    marks = np.asarray(result.scenario["sensor"]["landmarks"], dtype=float)
+    readings = result.readings[run, : None if upto is None else upto + 1]  # (times, landmarks, 2)
+    read = np.isfinite(readings[..., 0])
+    seen = read.any(axis=0)
+    steps, which = np.nonzero(read)
+    if steps.size:
+        robot = result.true_pose[run, steps, :2]
+        segments = np.stack([robot, marks[which]], axis=1)
+        from matplotlib.collections import LineCollection
+
+        ax.add_collection(LineCollection(segments, colors="tab:orange", linewidths=0.5, alpha=0.35, zorder=1,
+                                         label=f"readings ({steps.size})"))
+    ax.plot(*marks[seen].T, "^", color="tab:orange", mec="k", ms=9, ls="none", zorder=6, label=f"landmark seen ({seen.sum()})")
+    if (~seen).any():
+        ax.plot(*marks[~seen].T, "^", color="none", mec="k", ms=9, ls="none", zorder=6, label=f"landmark not seen ({(~seen).sum()})")
 
 
 def _closed_path(result):
