@@ -190,7 +190,8 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
         raise ValueError(f"speed must be a finite number > 0, got {speed!r}")
     robot = result.scenario.get("robot", {})
     R, D = float(robot.get("wheel_radius", 0.05)), float(robot.get("track_width", 0.3))
-    filtered, noisy = _filter_type(result) != "none", _noisy(result)
+    filtered = _filter_type(result) != "none"
+    noisy = _noisy(result) and bool(np.isfinite(result.measurement[run]).any())  # a landmark sensor reads no pose
     c = colour(_label(result))
     t, ref = result.time, result.reference
     pose, z, est, P = result.true_pose[run], result.measurement[run], result.estimate[run], result.covariance[run]
@@ -222,6 +223,15 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
     ellipse, = ax.plot([], [], color=_darker(c), lw=1.0, label="95% ellipse of the estimate") if filtered else (None,)
     parts = [ax.plot([], [], color=c, lw=lw)[0] for lw in (1.5, 3.0, 3.0, 1.5)]
     parts[0].set_label(f"robot (track {D:g} m, wheel radius {R:g} m)")
+    sight, last_sample = None, None
+    if result.readings is not None and result.scenario.get("sensor", {}).get("landmarks"):
+        from matplotlib.collections import LineCollection
+
+        marks = np.asarray(result.scenario["sensor"]["landmarks"], dtype=float)
+        read = np.isfinite(result.readings[run, :, :, 0])  # (times, landmarks)
+        last_sample = np.maximum.accumulate(np.where(read.any(axis=1), np.arange(t.size), -1))
+        ax.plot(*marks.T, "^", color="tab:orange", mec="k", ms=8, ls="none", label="landmarks")
+        sight = ax.add_collection(LineCollection([], colors="tab:orange", linewidths=0.9, label="the last reading's lines of sight"))
     clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=10)
     ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=7, frameon=False)
 
@@ -247,6 +257,9 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
         if meas is not None:
             recent = z[max(0, k - int(round(1.0 / result.dt))): k + 1]
             meas.set_data(recent[:, 0], recent[:, 1])
+        if sight is not None:
+            j = last_sample[k]
+            sight.set_segments([[pose[k, :2], marks[i]] for i in np.flatnonzero(read[j])] if j >= 0 else [])
         if estimate is not None:
             estimate.set_data([est[k, 0]], [est[k, 1]])
             if np.all(np.isfinite(P[k, :2, :2])):
@@ -260,7 +273,7 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
         clock.set_text(f"t = {t[k]:5.2f} s")
 
     # Blitting: the axes, ticks and legends are drawn once; each frame redraws only what moves.
-    moving = [trail, target, *parts, *strips, *cursor, clock] + [a for a in (meas, estimate, ellipse) if a is not None]
+    moving = [trail, target, *parts, *strips, *cursor, clock] + [a for a in (meas, estimate, ellipse, sight) if a is not None]
     for artist in moving:
         artist.set_animated(True)
     canvas = fig.canvas
