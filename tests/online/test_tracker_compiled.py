@@ -30,7 +30,8 @@ def _objects_twin(tracker):
     ctrl = tracker.controller
     twin_type = type("Twin" + type(ctrl).__name__, (type(ctrl),), {})
     twin = twin_type(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl)})
-    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed, None)
+    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed, None,
+                             tracker.reacquire_after)
     assert tracker.compiled and not other.compiled
     return other
 
@@ -43,12 +44,12 @@ def _wild_tracker(sc):
 
 
 def _state(tracker):
-    return tracker.estimate, tracker.covariance, tracker.status, tracker.stopped
+    return tracker.estimate, tracker.covariance, tracker.status, tracker.stopped, tracker.refused_in_a_row, tracker.reacquired, tracker.reacquisitions
 
 
 def _assert_same_state(a, b):
-    (xa, Pa, sa, stop_a), (xb, Pb, sb, stop_b) = _state(a), _state(b)
-    assert (xa is None) == (xb is None) and sa == sb and stop_a == stop_b
+    (xa, Pa, sa, stop_a, *gate_a), (xb, Pb, sb, stop_b, *gate_b) = _state(a), _state(b)
+    assert (xa is None) == (xb is None) and sa == sb and stop_a == stop_b and gate_a == gate_b
     if xa is not None:
         np.testing.assert_array_equal(xa, xb)
     np.testing.assert_array_equal(Pa, Pb)
@@ -104,6 +105,38 @@ def test_dropouts_outliers_and_the_gate_as_simulated(filt):
         np.testing.assert_allclose([v, w], [r.v[0, k], r.w[0, k]], rtol=0, atol=1e-12)
     seen = set(r.measurement_status[0].tolist())
     assert StepStatus.MISSING in seen and (filt == "none" or StepStatus.REJECTED in seen)
+
+
+@pytest.mark.parametrize("filt", ["ukf", "ekf"])
+def test_a_robot_the_gate_locks_out_is_reacquired_alike_on_both_paths(filt):
+    """A robot held in place while the tracker drives it, kicked 0.5 m, with some poses missing or in
+    part: the restarts after ``reacquire_after`` refusals, their warning (once), flags and counts are
+    the objects' to the bit."""
+    sc = biotrack.load_scenario("line-noise", {"filter.type": filt, **LIMITS})
+    tracker = biotrack.Tracker.from_scenario(sc, reacquire_after=4)
+    objects = _objects_twin(tracker)
+    assert objects.reacquire_after == 4
+    rng = np.random.default_rng(7)
+    pose, reacquired, seen = np.array([0.0, 2.5, 0.0]), [], set()
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        for k in range(300):
+            if k == 150:
+                pose = pose + [0.5, 0.0, 0.0]
+            z = pose + rng.normal(0.0, 0.01, 3)
+            if k % 9 == 4:
+                z[:] = NAN  # missing: the run of refusals goes on
+            elif k % 13 == 6:
+                z[1] = NAN  # in part
+            _step_both(tracker, objects, 0.01 * k, z)
+            reacquired.append(tracker.reacquired)
+            seen.add(tracker.status)
+            if tracker.reacquired:
+                assert tracker.status == StepStatus.USED and tracker.refused_in_a_row == 0
+                np.testing.assert_array_equal(tracker.estimate, z)
+                np.testing.assert_array_equal(tracker.covariance, sc.filter.initial_covariance(sc.noise))
+    assert sum(reacquired) == tracker.reacquisitions > 5 and StepStatus.REJECTED in seen
+    assert [w.category for w in got] == [biotrack.online.ReacquiredWarning]  # once: at the first restart (_step_both passes the compiled one on)
 
 
 @pytest.mark.parametrize("container", [np.array, list, tuple], ids=["array", "list", "tuple"])
@@ -334,14 +367,16 @@ _component = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([NAN, math.inf, -ma
     filt=st.sampled_from(FILTERS),
     controller=st.sampled_from(CONTROLLERS),
     limited=st.booleans(),
+    reacquire_after=st.sampled_from([None, 1, 2, biotrack.online.tracker.REACQUIRE_AFTER]),
     steps=st.lists(st.tuples(st.one_of(st.floats(-0.01, 0.5), st.sampled_from([0.0, 1e-12, 1e6])), st.tuples(_component, _component, _component)),
                    min_size=1, max_size=12),
 )
-def test_any_sequence_of_inputs_gives_the_objects_results_or_errors(filt, controller, limited, steps):
+def test_any_sequence_of_inputs_gives_the_objects_results_or_errors(filt, controller, limited, reacquire_after, steps):
     """Random times (some not moving forward) and poses (NaN, inf, huge or ordinary components): the
-    compiled cycle returns, stops, warns and refuses exactly as the objects do."""
+    compiled cycle returns, stops, warns, restarts after refusals and refuses exactly as the objects do."""
     sc = biotrack.load_scenario("circle-noise", {"filter.type": filt, "controller.type": controller, **(LIMITS if limited else {})})
-    tracker = _COMPILED.setdefault((filt, controller, limited), biotrack.Tracker.from_scenario(sc))
+    key = (filt, controller, limited, reacquire_after)
+    tracker = _COMPILED.setdefault(key, biotrack.Tracker.from_scenario(sc, reacquire_after=reacquire_after))
     tracker.reset()
     objects = _objects_twin(tracker)
     t = 0.0

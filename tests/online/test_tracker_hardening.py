@@ -1,6 +1,7 @@
 """The online Tracker over real time: process noise for the time that passed, a wild reading refused, threads."""
 
 import dataclasses
+import math
 import threading
 
 import numpy as np
@@ -90,3 +91,49 @@ def test_threads_sharing_a_tracker_take_turns(path):
     for th in threads:
         th.join()
     assert not errors and np.all(np.isfinite(tracker.estimate))
+
+
+def _parts():
+    sc = biotrack.load_scenario("line-noise")
+    return {"reference": sc.reference, "controller": sc.controller.build(), "filter": sc.filter.build(sc.noise), "dt": sc.dt}
+
+
+@pytest.mark.parametrize(
+    ("given", "error", "message"),
+    [
+        ({"controller": None}, TypeError, r"^controller must be a controller \(state_size, initial_state and command"),
+        ({"controller": "bioinspired"}, TypeError, r"^controller must be a controller"),
+        ({"reference": None}, TypeError, r"^reference must be a biotrack Reference .*got None"),
+        ({"reference": "line"}, TypeError, r"^reference must be a biotrack Reference .*got 'line'; Tracker.from_scenario"),
+        ({"limits": "x"}, TypeError, r"^limits must be a CommandLimits .* or None \(no limits\), got 'x'"),
+        ({"limits": {"v_max": 1.0}}, TypeError, r"^limits must be a CommandLimits"),
+        ({"filter": "ukf"}, TypeError, r"^filter must be a biotrack filter .* or None"),
+        ({"gate_probability": math.nan}, ValueError, r"^gate_probability must be a probability in \(0, 1\), or None for no gate, got nan"),
+        ({"gate_probability": math.inf}, ValueError, r"^gate_probability must be a probability"),
+        ({"gate_probability": 1.0}, ValueError, r"^gate_probability must be a probability"),
+        ({"gate_probability": 0}, ValueError, r"^gate_probability must be a probability"),
+        ({"gate_probability": True}, ValueError, r"^gate_probability must be a probability"),
+        ({"gate_probability": "0.9"}, ValueError, r"^gate_probability must be a probability"),
+        ({"gate_probability": math.nan, "filter": None}, ValueError, r"^gate_probability"),  # no filter to take it: still refused
+        ({"reacquire_after": 0}, ValueError, r"^reacquire_after must be an integer >= 1 .*or None for never, got 0"),
+        ({"reacquire_after": 2.5}, ValueError, r"^reacquire_after must be an integer >= 1"),
+        ({"reacquire_after": math.nan}, ValueError, r"^reacquire_after must be an integer >= 1"),
+        ({"reacquire_after": True}, ValueError, r"^reacquire_after must be an integer >= 1"),
+    ],
+)
+def test_arguments_are_refused_where_they_enter_naming_the_argument_and_the_rule(given, error, message):
+    with pytest.raises(error, match=message):
+        biotrack.Tracker(**{**_parts(), **given})
+
+
+def test_from_scenario_refuses_the_same_numbers():
+    with pytest.raises(ValueError, match="^gate_probability must be a probability"):
+        biotrack.Tracker.from_scenario("line-noise", gate_probability=math.nan)
+    with pytest.raises(ValueError, match="^reacquire_after must be an integer >= 1"):
+        biotrack.Tracker.from_scenario("line-noise", reacquire_after=-1)
+
+
+def test_numbers_of_numpy_types_and_none_are_taken():
+    tracker = biotrack.Tracker(**_parts(), gate_probability=np.float64(0.999), reacquire_after=np.int64(5), limits=None)
+    assert tracker.filter.gate_probability == 0.999 and tracker.reacquire_after == 5 and type(tracker.reacquire_after) is int
+    assert biotrack.Tracker(**_parts(), gate_probability=None, reacquire_after=None).reacquire_after is None

@@ -1,5 +1,5 @@
 """The online API: one robot, one measurement at a time (``Tracker``), on the compiled cycle."""
 
-from .tracker import Tracker
+from .tracker import ReacquiredWarning, Tracker
 
-__all__ = ["Tracker"]
+__all__ = ["ReacquiredWarning", "Tracker"]

@@ -10,8 +10,9 @@ specs, whose layout the header of that array records, so nothing here knows a la
 parameters. Nothing is allocated on the way, for a whole measured pose or one with gaps.
 
 The kernels report what Python must do through an integer code: 0 when all is done, else the bits
-``WARN_PREDICT`` / ``WARN_UPDATE`` (a covariance was repaired: warn) or one of the error codes,
-in which case the state is left as it was.
+``WARN_PREDICT`` / ``WARN_UPDATE`` (a covariance was repaired: warn) and ``WARN_REACQUIRED`` (the filter
+started afresh from the measured pose after the gate had refused ``REACQUIRE_AFTER`` poses in a row),
+or one of the error codes, in which case the state is left as it was.
 """
 
 import math
@@ -23,7 +24,7 @@ from .._jit import jit, kernel, vec
 from ..control.base import soft_start
 from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import MISSING, REPAIRED, USED
+from ..estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from ..references import reference_at
 from ..sim import cycle
 
@@ -37,22 +38,27 @@ TIMED = 13  # 1 once a step has set TIME
 STARTED = 14  # 1 while the filter runs (from the first whole pose until a stop)
 STATUS = 15  # StepStatus code of the last step (-1 before the first)
 STOPPED = 16  # 1 when the last step stopped the robot
-STATE_SIZE = 17
+REFUSED = 17  # the poses the gate refused in a row since the filter last took one (or started)
+REACQUIRED = 18  # when the last step started the filter afresh from its pose after such a run: the run's length; else 0
+REACQUISITIONS = 19  # how often that happened since the tracker was built or reset
+STATE_SIZE = 20
 
 # ---- the constants array: a header of kinds, scalars and where each part starts, then the parts -------
 LAW_KIND, FILTER_KIND, PATH_KIND, DT, TAU = 0, 1, 2, 3, 4
 LAW_AT, FILTER_AT, PATH_AT, BOUNDS_AT, P0_AT = 5, 6, 7, 8, 9  # offsets of the law's, filter's and path's parameters, the limits, P0
-HEADER_SIZE = 10
+REACQUIRE_AFTER = 10  # the refused poses in a row after which a whole pose restarts the filter (inf: never)
+HEADER_SIZE = 11
 
 # ---- what a step returns besides (v, w) ----------------------------------------------------------
-WARN_PREDICT, WARN_UPDATE = 1, 2
-TIME_NOT_FINITE, NOT_A_POSE, TIME_NOT_INCREASING, STEP_NOT_FINITE, PATH_AT_REST, RAISE_PREDICT, RAISE_UPDATE = (4 * k for k in range(1, 8))
+WARN_PREDICT, WARN_UPDATE, WARN_REACQUIRED = 1, 2, 4
+TIME_NOT_FINITE, NOT_A_POSE, TIME_NOT_INCREASING, STEP_NOT_FINITE, PATH_AT_REST, RAISE_PREDICT, RAISE_UPDATE = (8 * k for k in range(1, 8))
 
 STEP_SIGNATURE = types.Tuple((types.float64, types.float64, types.int64))
 
 
-def constants(reference, controller, filt, P0, dt, limits):
-    """The constants array of a tracker with these components (``cycle.compiled_path`` must hold)."""
+def constants(reference, controller, filt, P0, dt, limits, reacquire_after=None):
+    """The constants array of a tracker with these components (``cycle.compiled_path`` must hold);
+    ``reacquire_after`` refused poses in a row restart the filter from the next whole one (None: never)."""
     law, est = controller.spec, filt.spec
     path_kind, path = reference.kernel_params
     parts = [law.params, est.params, np.asarray(path, dtype=float), np.asarray(limits.bounds, dtype=float), np.asarray(pose.sym6(P0))]
@@ -60,6 +66,7 @@ def constants(reference, controller, filt, P0, dt, limits):
     header = np.zeros(HEADER_SIZE)
     header[[LAW_KIND, FILTER_KIND, PATH_KIND, DT, TAU]] = law.kind, est.kind, path_kind, dt, controller.soft_start_tau
     header[[LAW_AT, FILTER_AT, PATH_AT, BOUNDS_AT, P0_AT]] = offsets
+    header[REACQUIRE_AFTER] = math.inf if reacquire_after is None else reacquire_after
     return np.concatenate([header, *parts])
 
 
@@ -107,8 +114,10 @@ def _elapsed(s, c, t):
 
 
 @jit
-def _command(s, c, t, elapsed, x, P, status, code):
-    """The command for the estimate (x, P) at time t, and the step's state written into s.
+def _command(s, c, t, elapsed, x, P, status, code, refused, reacquired):
+    """The command for the estimate (x, P) at time t, and the step's state written into s (with the
+    count of poses refused in a row, and the length of the run of refusals this step ended by
+    starting the filter afresh, 0 if it did not).
 
     As ``Tracker``: an estimate that is not finite, or a command that is not (or beyond
     ``control.limits.MAX_SPEED``, ``MAX_TURN_RATE``), stops the robot, (0, 0), and the filter starts
@@ -126,12 +135,13 @@ def _command(s, c, t, elapsed, x, P, status, code):
                                         _part(c, BOUNDS_AT, 4), c[DT], elapsed)
         stopped = not (sane_command(v, w) and math.isfinite(law_state))  # never sent: a stop instead
     s[TIME], s[TIMED], s[STATUS] = t, 1.0, status
+    s[REACQUIRED], s[REACQUISITIONS] = reacquired, s[REACQUISITIONS] + (1.0 if reacquired > 0.0 else 0.0)
     if stopped:
-        s[STARTED], s[STOPPED], s[COMMAND], s[COMMAND + 1] = 0.0, 1.0, 0.0, 0.0
+        s[STARTED], s[STOPPED], s[COMMAND], s[COMMAND + 1], s[REFUSED] = 0.0, 1.0, 0.0, 0.0, 0.0
         return 0.0, 0.0, code
     s[X], s[X + 1], s[X + 2] = x
     s[COV], s[COV + 1], s[COV + 2], s[COV + 3], s[COV + 4], s[COV + 5] = P
-    s[LAW_STATE], s[COMMAND], s[COMMAND + 1], s[STARTED], s[STOPPED] = law_state, v, w, 1.0, 0.0
+    s[LAW_STATE], s[COMMAND], s[COMMAND + 1], s[STARTED], s[STOPPED], s[REFUSED] = law_state, v, w, 1.0, 0.0, refused
     return v, w, code
 
 
@@ -141,7 +151,10 @@ def _cycle(s, c, t, z0, z1, z2):
 
     Until the first whole pose the command is (0, 0) (MISSING); that pose starts the filter. A pose
     with non-finite components is corrected from the finite ones. The stored P of a filter is checked
-    before the predict (the kernels take a healthy P): it may be the user's P0.
+    before the predict (the kernels take a healthy P): it may be the user's P0. A whole pose that is
+    the gate's ``REACQUIRE_AFTER``-th refusal in a row or later (a pose taken ends the run, one missing
+    does not) starts the filter afresh instead, as the first pose did (that pose, P0): USED, and the
+    code has ``WARN_REACQUIRED``.
     """
     error, elapsed = _elapsed(s, c, t)
     if error:
@@ -149,9 +162,9 @@ def _cycle(s, c, t, z0, z1, z2):
     whole = math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
     if s[STARTED] == 0.0:
         if not whole:  # nothing to start from: stay at rest until a whole pose arrives
-            s[STATUS] = MISSING
+            s[STATUS], s[REACQUIRED] = MISSING, 0.0
             return 0.0, 0.0, 0
-        return _command(s, c, t, elapsed, (z0, z1, z2), _six(c, int(c[P0_AT])), USED, 0)
+        return _command(s, c, t, elapsed, (z0, z1, z2), _six(c, int(c[P0_AT])), USED, 0, 0.0, 0.0)
     kind = int(c[FILTER_KIND])
     p = _part(c, FILTER_AT, int(c[PATH_AT] - c[FILTER_AT]))
     P, repaired = _six(s, COV), 0
@@ -166,6 +179,7 @@ def _cycle(s, c, t, z0, z1, z2):
         if raising:
             return 0.0, 0.0, RAISE_PREDICT
         code = WARN_PREDICT
+    refused, reacquired = s[REFUSED], 0.0
     if _finite(x, P):  # else: stop, in _command
         x, P, updated = pose.update(kind, p, x, P, (z0, z1, z2))
         status |= updated
@@ -173,7 +187,14 @@ def _cycle(s, c, t, z0, z1, z2):
             if raising:
                 return 0.0, 0.0, RAISE_UPDATE
             code |= WARN_UPDATE
-    return _command(s, c, t, elapsed, x, P, status, code)
+        if updated & REJECTED:
+            refused += 1.0
+            if whole and refused >= c[REACQUIRE_AFTER]:  # a lasting departure from the model: start afresh from this pose
+                x, P, status = (z0, z1, z2), _six(c, int(c[P0_AT])), (status & ~REJECTED) | USED
+                refused, reacquired, code = 0.0, refused, code | WARN_REACQUIRED
+        elif updated & (USED | PARTIAL):
+            refused = 0.0
+    return _command(s, c, t, elapsed, x, P, status, code, refused, reacquired)
 
 
 POSE_VECTOR = types.Array(types.float64, 1, "A", readonly=True)

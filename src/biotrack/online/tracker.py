@@ -7,11 +7,18 @@ error to the reference at t. Fed the measurements of a simulated run, it gives t
 For components with a ``Spec`` (``sim.cycle.compiled_path``) a step is one call of the compiled
 cycle (``online.compiled.step``), the state held in a small array; other components go through their
 objects, in the same order (``cycle.estimate_objects``, then ``cycle.command_objects``).
+
+The gate that refuses a wild reading must not refuse a robot that really went elsewhere (pushed,
+slipping, stalled): the ``reacquire_after``-th whole pose in a row that it refuses starts the filter
+afresh instead, as the first pose did, with a ``ReacquiredWarning`` (once) and ``reacquired`` /
+``reacquisitions`` to read.
 """
 
 import dataclasses
 import math
+import numbers
 import threading
+import warnings
 
 import numpy as np
 
@@ -20,7 +27,7 @@ from ..control.base import Controller
 from ..control.limits import CommandLimits, sane_command
 from ..estimation import NoFilter
 from ..estimation.base import Filter
-from ..estimation.health import REPAIRED, StepStatus, check_bad_covariance
+from ..estimation.health import PARTIAL, REJECTED, REPAIRED, USED, StepStatus, check_bad_covariance
 from ..references import SPEED_MESSAGE, Reference
 from ..scenario import Scenario, load_scenario
 from ..sim import cycle
@@ -57,6 +64,51 @@ PLAUSIBLE = 1 - 1e-12
 passed, so the measurements that follow are taken again."""
 
 
+REACQUIRE_AFTER = 25
+"""The poses the gate refuses in a row after which the filter starts afresh from the last of them:
+0.25 s at the default 100 Hz. A filter consistent with its sensor refuses one pose in 1e12 with
+``PLAUSIBLE`` (one in 1000 with a gate of 0.999), so such a run is never chance: the robot is not where
+the model has it (pushed, its wheels slipping or stalled, its plant at a limit), and every later pose
+would be refused as well, P staying at its steady state while the estimate dead-reckons away.
+
+The count bounds how far the estimate can run from the robot before it is caught: about that many
+steps at the speed commanded. A robot held in place while the tracker drives it (line-noise, 30 s):
+the estimate at most 0.9 m from it at 25 (0.4 m at 10, 1.8 m at 50; 30 m with no restart); a 0.5 m
+kick is caught at the 25th pose. A smaller count would also restart the filter on a shorter burst of
+wild readings (it then starts again from the good readings that follow, as many later).
+
+Why start afresh rather than grow P: the refused pose is the best thing known of where the robot is,
+and the filter's start already says how to begin from one (x = z, P = P0), on the compiled path and
+the objects alike; P grown until the gate lets the pose in would need a growth set by the size of the
+departure, and would give a mean of the stale estimate and the pose, no better than the pose."""
+
+
+class ReacquiredWarning(RuntimeWarning):
+    """The gate refused ``Tracker.reacquire_after`` poses in a row and the filter started afresh from the measured pose."""
+
+
+def _check_components(reference, controller, filt, limits, gate_probability, reacquire_after):
+    """Refuse, where they enter, components that are not components and numbers that are not numbers."""
+    if not isinstance(reference, Reference):
+        raise TypeError(f"reference must be a biotrack Reference (Line, Circle, Ellipse, FigureEight or FunctionReference from "
+                        f"biotrack.references), got {reference!r}; Tracker.from_scenario builds one from a scenario")
+    if not all(hasattr(controller, name) for name in ("state_size", "initial_state", "command")):
+        raise TypeError(f"controller must be a controller (state_size, initial_state and command: biotrack.control.protocol; "
+                        f"e.g. biotrack.control.Bioinspired()), got {controller!r}")
+    if filt is not None and not all(hasattr(filt, name) for name in ("start", "predict_state", "update_state")):
+        raise TypeError(f"filter must be a biotrack filter (start, predict_state and update_state: biotrack.estimation) or None "
+                        f"(no filter: the controller sees z), got {filt!r}")
+    if limits is not None and not isinstance(limits, CommandLimits):
+        raise TypeError(f"limits must be a CommandLimits (biotrack.control.CommandLimits) or None (no limits), got {limits!r}")
+    p = gate_probability
+    if p is not None and not (isinstance(p, numbers.Real) and not isinstance(p, bool) and 0 < p < 1):
+        raise ValueError(f"gate_probability must be a probability in (0, 1), or None for no gate, got {p!r}")
+    n = reacquire_after
+    if n is not None and not (isinstance(n, numbers.Integral) and not isinstance(n, bool) and n >= 1):
+        raise ValueError(f"reacquire_after must be an integer >= 1 (poses the gate refuses in a row before the filter starts "
+                         f"afresh from the measured pose), or None for never, got {n!r}")
+
+
 def _gated(filt, probability):
     """The filter with a gate of that probability when it has none and takes one (None: as it is)."""
     if probability is None or not dataclasses.is_dataclass(filt) or getattr(filt, "gate_probability", 0) is not None:
@@ -82,7 +134,11 @@ class Tracker:
     integrate over it, while the filter predicts over the time that actually passed between calls,
     with the process noise of that time (the filter's Q is per nominal step: over 1.5 dt it is 1.5 Q).
     A filter without a gate of its own gets the loose ``gate_probability`` one (``PLAUSIBLE``; None: no
-    gate; ``filter`` is the filter so gated).
+    gate; ``filter`` is the filter so gated). When the gate refuses ``reacquire_after`` poses in a row
+    (``REACQUIRE_AFTER``; a pose the filter takes ends the run, a missing one does not; None: never),
+    the last of them, if whole (else the next whole one refused), starts the filter afresh as the first
+    pose did: x = that pose, P = P0, status USED; ``reacquired`` tells, ``reacquisitions`` counts, and
+    the first time a ``ReacquiredWarning`` says so.
     A tracker steps one measurement at a time, so threads sharing it take turns: the compiled step is
     one kernel call that holds the GIL, the object path takes a lock.
     ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
@@ -92,8 +148,11 @@ class Tracker:
     """
 
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
-                 limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE):
+                 limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE,
+                 reacquire_after: "int | None" = REACQUIRE_AFTER):
+        _check_components(reference, controller, filter, limits, gate_probability, reacquire_after)
         self._dt = check_time_step(dt)
+        self._reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._seed = seed
         self._reference = reference
         self._controller = controller
@@ -105,15 +164,16 @@ class Tracker:
         self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
         self._compiled = cycle.compiled_path(controller, self._filter, reference=reference)
         if self._compiled:
-            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits)
+            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits, self._reacquire_after)
         self.reset()
 
     @classmethod
-    def from_scenario(cls, scenario: "Scenario | str", gate_probability: "float | None" = PLAUSIBLE) -> "Tracker":
+    def from_scenario(cls, scenario: "Scenario | str", gate_probability: "float | None" = PLAUSIBLE,
+                      reacquire_after: "int | None" = REACQUIRE_AFTER) -> "Tracker":
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(sc.reference, sc.controller.build(), sc.filter.build(sc.noise), sc.filter.initial_covariance(sc.noise), sc.dt, sc.limits, sc.seed,
-                   gate_probability)
+        return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
+                   gate_probability, reacquire_after)
 
     dt = property(lambda self: self._dt, doc="The nominal control period (s).")
     seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
@@ -121,6 +181,8 @@ class Tracker:
     controller = property(lambda self: self._controller, doc="The tracking controller.")
     filter = property(lambda self: self._filter, doc="The filter (``NoFilter``: the controller sees z).")
     limits = property(lambda self: self._limits, doc="The ``CommandLimits`` the commands are held to.")
+    reacquire_after = property(lambda self: self._reacquire_after,
+                               doc="The poses the gate may refuse in a row before the filter starts afresh (None: never).")
 
     @property
     def compiled(self):
@@ -129,6 +191,7 @@ class Tracker:
 
     def reset(self):
         """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
+        self._warned = False  # the ReacquiredWarning: once between resets
         if self._compiled:
             self._s = online.initial_state()
             return
@@ -138,11 +201,30 @@ class Tracker:
         self._state = self._controller.initial_state(1)
         self._status = None
         self._stopped = False
+        self._refused = 0  # poses refused in a row
+        self._reacquired = 0  # the length of the run of refusals the last step ended by starting afresh, else 0
+        self._reacquisitions = 0
 
     @property
     def stopped(self):
         """True when the last ``step`` commanded an emergency stop because the estimate was not finite."""
         return bool(self._s[online.STOPPED]) if self._compiled else self._stopped
+
+    @property
+    def refused_in_a_row(self):
+        """The poses the gate has refused in a row, up to the last step (0 once it takes one)."""
+        return int(self._s[online.REFUSED]) if self._compiled else self._refused
+
+    @property
+    def reacquired(self):
+        """True when the last step started the filter afresh from its pose, the gate having refused
+        ``reacquire_after`` in a row: the robot was not where the model had it."""
+        return bool(self._s[online.REACQUIRED]) if self._compiled else bool(self._reacquired)
+
+    @property
+    def reacquisitions(self):
+        """How often the filter started afresh so (``reacquired``) since the tracker was built or reset."""
+        return int(self._s[online.REACQUISITIONS]) if self._compiled else self._reacquisitions
 
     @property
     def status(self):
@@ -180,7 +262,9 @@ class Tracker:
         command, from rest at the first step). Should the estimate ever not be finite, or the command
         not be finite or be absurd (beyond ``control.limits.MAX_SPEED`` or ``MAX_TURN_RATE``), the
         command is a stop, (0, 0), ``stopped`` is set, and the filter starts afresh from the next
-        whole measurement. t must increase from one step to the next.
+        whole measurement. A whole z that would be the gate's ``reacquire_after``-th refusal in a row
+        (or a later one) restarts the filter from z instead (``reacquired``). t must increase from one
+        step to the next.
         """
         if not self._compiled:
             with self._lock:  # one step at a time: threads sharing the tracker take turns
@@ -209,7 +293,20 @@ class Tracker:
         for flag, where in ((online.WARN_PREDICT, "filter predict"), (online.WARN_UPDATE, "filter update")):
             if code & flag:
                 check_bad_covariance(np.array([REPAIRED]), "repair", where)
+        if code & online.WARN_REACQUIRED:
+            self._warn_reacquired(t, z, int(self._s[online.REACQUIRED]))
         return v, w
+
+    def _warn_reacquired(self, t, z, run):
+        """The ``ReacquiredWarning``, the first time only (until a reset)."""
+        if self._warned:
+            return
+        self._warned = True
+        pose = ", ".join(f"{float(c):.6g}" for c in z)
+        warnings.warn(f"Tracker: the gate refused {run} poses in a row (reacquire_after = {self._reacquire_after}); at t = {float(t):.6g} s "
+                      f"the filter starts afresh from the measured pose ({pose}): the robot is not where the model has it. "
+                      "Tracker.reacquired tells each time, Tracker.reacquisitions counts (this warning is not repeated)",
+                      ReacquiredWarning, stacklevel=4)
 
     def _refuse(self, code, t, z):
         if code == online.TIME_NOT_FINITE:
@@ -234,14 +331,23 @@ class Tracker:
             check_time_step(dt)
         if self._belief is None:
             if not np.all(np.isfinite(z)):  # nothing to start from: stay at rest until a whole pose arrives
-                self._status = StepStatus.MISSING
+                self._status, self._reacquired = StepStatus.MISSING, 0
                 return 0.0, 0.0
             self._belief = self._filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])
             self._status = StepStatus.USED
+            refused = reacquired = 0
         else:
             dt = t - self._t
             belief = cycle.estimate_objects(_over(self._filter, dt / self.dt), self._belief, self._u, dt, z[None])
-            self._belief, self._status = belief, StepStatus(int(belief.status[0]))
+            status, refused, reacquired = int(belief.status[0]), self._refused, 0
+            if status & REJECTED:
+                refused += 1
+                if self._reacquire_after is not None and refused >= self._reacquire_after and np.all(np.isfinite(z)):
+                    belief = self._filter.start(z[None], self._P0[None], seed=self.seed, runs=[0])  # as at the first pose
+                    status, refused, reacquired = (status & ~REJECTED) | USED, 0, refused
+            elif status & (USED | PARTIAL):
+                refused = 0
+            self._belief, self._status = belief, StepStatus(status)
         elapsed = self.dt if self._t is None else t - self._t
         self._t = t
         self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
@@ -250,10 +356,15 @@ class Tracker:
             ref = self._reference.sample(np.array([t]))
             v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt, elapsed)
             self._stopped = not (sane_command(float(v[0]), float(w[0])) and np.all(np.isfinite(state)))
+        self._reacquired, self._reacquisitions = reacquired, self._reacquisitions + bool(reacquired)
+        if reacquired:
+            self._warn_reacquired(t, z, reacquired)
         if self._stopped:  # never drive on a broken estimate: stop, and restart the filter from the next pose
             self._belief = None
             self._u = np.zeros((1, 2))
+            self._refused = 0
             return 0.0, 0.0
+        self._refused = refused
         self._state = state
         self._u = np.array([[v[0], w[0]]])
         return float(v[0]), float(w[0])
