@@ -298,6 +298,27 @@ def test_nan_and_inf_odometry_never_give_a_command_that_is_not_finite(world, off
         assert np.array_equal(cov[planar], cov[planar].T) and np.all(np.linalg.eigvalsh(cov[planar]) > 0)
 
 
+def test_odometry_the_gate_keeps_refusing_restarts_the_filter_with_a_warning(world, offline):
+    """A robot that does not move while the tracker drives it (circle-noise's UKF, gated): the node's
+    commands are a local Tracker's, restarts included, and its log says so."""
+    _, TwistStamped, Odometry = _msgs()
+    cmds = world.peer.listen(TwistStamped, "cmd_vel")
+    odom = world.peer.node.create_publisher(Odometry, "odom", 10)
+    tracker = world.start("track", "circle-noise")
+    z = offline["circle-noise"].measurement[0, 0]
+    _connect(world, odom, cmds, _odometry(0, z))
+    for k in range(1, 60):
+        _exchange(world, odom, cmds, _odometry(k, z))
+    local = biotrack.Tracker.from_scenario("circle-noise")
+    with pytest.warns(biotrack.online.ReacquiredWarning):
+        expected = [local.step(k * 0.01, z) for k in range(60)]
+    assert local.reacquisitions >= 1
+    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds[:60]]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
+    world.wait_for(lambda: "the filter started afresh from the odometry" in open(tracker.log).read(), "the node's warning", 2.0)
+    assert tracker.poll() is None, world.logs()
+
+
 def test_after_an_odometry_gap_the_tracker_starts_afresh_and_drops_stale_stamps(world, offline):
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")

@@ -16,6 +16,9 @@ Safety:
   stamp is t = 0 again);
 - NaN or Inf components are left out of the filter's update as ``Tracker.step`` does, the command is
   (0, 0) until the first whole pose, and a command that is not finite is never sent;
+- odometry the filter's gate refuses ``Tracker.reacquire_after`` times in a row (the robot is not where
+  the model has it: pushed, slipping, stalled) restarts the filter from the odometry, with a warning
+  (``Tracker.reacquired``);
 - SIGINT / SIGTERM: a zero command is published (and acknowledged) before the node exits.
 
 ``control_rate`` > 0 (Hz) steps on a timer instead, with the latest odometry; a tick without new
@@ -131,6 +134,10 @@ class TrackerNode(Node):
             v = w = 0.0
         if not (math.isfinite(v) and math.isfinite(w)):  # never: the Tracker stops on a bad estimate
             v = w = 0.0
+        if self.tracker.reacquired:
+            self.get_logger().warning(f"the filter's gate refused {self.tracker.reacquire_after} odometry poses in a row: the filter started afresh "
+                                      f"from the odometry at t = {t:.3f} s ({self.tracker.reacquisitions} time(s) so far); the robot is not "
+                                      "where the model has it", throttle_duration_sec=1.0)
         self._send(v, w, ns)
         estimate = self.tracker.estimate
         if estimate is not None:
