@@ -39,10 +39,12 @@ CONTEXT = {
     "reference.semi_axes": {"_base": "ellipse"},
     "reference.size": {"_base": "circle-1", "reference": {"type": "figure_eight"}},
     "dt": {"T": 1e-4},
+    **{f"sensor.{k}": {"_base": "circle-landmarks"} for k in ("R", "landmarks", "max_range", "correlation_time", "range_std_slope")},
 }
 VECTORS = {"start": 3, "disturbance.kick": 3, "disturbance.start_std": 3, "disturbance.estimate_offset": 3,
-           "faults.bias": 3, "reference.start": 2, "reference.centre": 2, "reference.semi_axes": 2}
-POSITIVE = {"start", "disturbance.start_std", "reference.semi_axes", "faults.outlier_size", "filter.psi", "filter.particles"}
+           "faults.bias": 3, "reference.start": 2, "reference.centre": 2, "reference.semi_axes": 2, "sensor.R": 2}
+POSITIVE = {"start", "disturbance.start_std", "reference.semi_axes", "faults.outlier_size", "filter.psi", "filter.particles",
+            "sensor.R", "sensor.max_range", "sensor.correlation_time", "sensor.range_std_slope"}
 
 
 def _load(key, value):
@@ -52,6 +54,8 @@ def _load(key, value):
         value = [value] * VECTORS[key]
     if key == "filter.particles":
         value = int(value)
+    if key == "sensor.landmarks":
+        value = [[value, value], [1.0, 1.0]]
     return biotrack.load_scenario(base, {**overrides, key: value})
 
 

@@ -65,6 +65,7 @@ COUNT = Bound(1e6, "a count of particles")
 MASS = Bound(1e6, "a robot's mass in kg: 1 g to 1000 t", low=1e-3, zero_ok=False)
 INERTIA = Bound(1e6, "an inertia in kg m^2: 1e-12 and up, or 0", low=1e-12)
 PLANT_RATE = Bound(1e6, "a loop's bandwidth in rad/s")
+SLOPE = Bound(1e3, "a standard deviation per metre of range")
 
 BOUNDS = {
     "start": POSE,
@@ -117,6 +118,11 @@ BOUNDS = {
     "plant.ki": GAIN,
     "plant.substep": TIME_STEP,
     "plant.physics_step": TIME_STEP,
+    "sensor.R": VARIANCE,
+    "sensor.landmarks": LENGTH,
+    "sensor.max_range": LENGTH,
+    "sensor.correlation_time": TIME,
+    "sensor.range_std_slope": SLOPE,
 }
 """Dotted key -> its physical bound (see the README's table of keys)."""
 

@@ -121,16 +121,24 @@ class Consistency:
     runs: int
     probability: float
     nees: ChiSquareCheck
-    nis: ChiSquareCheck
+    nis: ChiSquareCheck | None
+    nis_reason: str = ""
+    """Why ``nis`` is None (the replay of the innovations is of the thesis's sensor alone)."""
 
     def to_dict(self):
-        """As the CLI's ``--json`` prints it under "consistency"."""
-        return {"runs": self.runs, "probability": self.probability, "nees": self.nees.to_dict(), "nis": self.nis.to_dict()}
+        """As the CLI's ``--json`` prints it under "consistency" (``nis`` null, with ``nis_reason``, where it is not computed)."""
+        out = {"runs": self.runs, "probability": self.probability, "nees": self.nees.to_dict(), "nis": None if self.nis is None else self.nis.to_dict()}
+        if self.nis is None:
+            out["nis_reason"] = self.nis_reason
+        return out
 
     def summary(self):
         """One line per statistic: pooled mean and bound, fraction of steps inside the interval."""
         lines = []
         for name, c in (("NEES", self.nees), ("NIS", self.nis)):
+            if c is None:
+                lines.append(f"{name}: not computed ({self.nis_reason})")
+                continue
             lo, hi = float(np.nanmin(c.lower)), float(np.nanmax(c.upper))
             lines.append(f"{name} (n = {c.dof}): {100 * c.fraction_inside:.1f}% of steps inside [{lo:.3g}, {hi:.3g}]; "
                          f"pooled mean {c.pooled:.4f}, bound [{c.pooled_lower:.4f}, {c.pooled_upper:.4f}] "
@@ -164,6 +172,9 @@ def consistency(result, probability=0.95):
         raise ValueError(f"scenario {result.name!r}: consistency re-runs the filter from the stored estimate and covariance, "
                          f"and the {sc.filter.type} filter carries more state than that")
     nees = _normalised_squares(pose_residual(result.true_pose, result.estimate), result.covariance)
+    if not sc.sensor.is_thesis:
+        return Consistency(result.runs, probability, ChiSquareCheck.from_values(nees, 3, probability), None,
+                           f"the innovations are replayed for the thesis's sensor only; this one is {sc.sensor.type!r} with its own timing")
     runs, steps = result.v.shape
     nis = np.full((runs, steps), np.nan)
     chunk = max(1, _REPLAY_ROWS // runs)  # steps replayed at once: the priors of all steps are independent

@@ -101,8 +101,8 @@ class SensorConfig:
             raise ValueError(f"sensor.landmarks must be {rule}, got {marks!r}")
         for i, mark in enumerate(marks):
             if not (isinstance(mark, (list, tuple)) and len(mark) == 2
-                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9 for v in mark)):
-                raise ValueError(f"sensor.landmarks[{i}] must be a landmark [x, y] of finite numbers of at most 1e9 (m), got {mark!r}")
+                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in mark)):
+                raise ValueError(f"sensor.landmarks[{i}] must be a landmark [x, y] of finite numbers (m), got {mark!r}")
         object.__setattr__(self, "landmarks", [[float(v) for v in mark] for mark in marks])
         if self.max_range is not None:
             _number("max_range", self.max_range, "a range > 0 (m), or left out for no limit", lambda v: 0 < v)
