@@ -206,3 +206,9 @@ def test_a_late_reading_is_fused_at_its_own_time():
             expected = filt.predict_state(expected, u[k], dt)
         np.testing.assert_allclose(late_beliefs[s].x, expected.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(late_beliefs[s].P, expected.P, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["circle-landmarks", "line-position"])
+def test_the_tracker_refuses_a_sensor_it_does_not_read_naming_it(name):
+    with pytest.raises(ValueError, match="the Tracker's step.t, z. takes the thesis's sensor's pose"):
+        biotrack.Tracker.from_scenario(name)

@@ -172,6 +172,9 @@ class Tracker:
                       reacquire_after: "int | None" = REACQUIRE_AFTER) -> "Tracker":
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        if not sc.sensor.is_thesis:
+            raise ValueError(f"scenario {sc.name!r}: the Tracker's step(t, z) takes the thesis's sensor's pose (sensor.type 'pose', "
+                             f"on time); this one is {sc.sensor.type!r} (rate {sc.sensor.rate:g} Hz, delay {sc.sensor.delay:g} s)")
         return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
                    gate_probability, reacquire_after)
 
