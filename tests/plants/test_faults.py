@@ -4,6 +4,9 @@ Statistical checks use fixed seeds and state their bounds: a count of Bernoulli(
 trials must lie within 4 binomial standard deviations of N p.
 """
 
+import math
+import threading
+
 import numpy as np
 import pytest
 from filterpy.kalman import JulierSigmaPoints
@@ -13,7 +16,7 @@ from scipy.stats import chi2
 import biotrack
 from biotrack import StepStatus
 from biotrack.estimation import ExtendedKalmanFilter, UnscentedKalmanFilter
-from biotrack.plants.faults import BIAS, DROPOUT, OUTLIER, STUCK
+from biotrack.plants.faults import BIAS, DROPOUT, NEVER_STEPS, OUTLIER, STUCK, STUCK_END, STUCK_FROM, STUCK_SOURCE, FaultsConfig
 
 NAN = float("nan")
 R = np.diag([1e-4, 1e-4, 1e-4])
@@ -190,6 +193,51 @@ def test_a_scenario_with_faults_round_trips_through_toml(tmp_path):
     back = biotrack.load_scenario(tmp_path / "f.toml")
     assert back == sc and back.to_toml() == sc.to_toml()
     assert "[faults]" not in biotrack.load_scenario("line-noise").to_toml()
+
+
+def _params_in_time(faults, dt, seconds=10.0):
+    """faults.params(dt), or a failure if it takes more than ``seconds`` (a loop that never ends) or raises."""
+    out = {}
+
+    def work():
+        try:
+            out["params"] = faults.params(dt)
+        except Exception as exc:  # reported below
+            out["error"] = exc
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    worker.join(seconds)
+    assert not worker.is_alive(), f"FaultsConfig(stuck_from={faults.stuck_from!r}).params({dt}) did not end in {seconds} s"
+    assert "error" not in out, f"FaultsConfig(stuck_from={faults.stuck_from!r}).params({dt}) raised {out.get('error')!r}"
+    return out["params"]
+
+
+@pytest.mark.parametrize("stuck_from", [1e23, 1e308, 1.7976931348623157e308, NEVER_STEPS * 0.01, 3e14])
+@pytest.mark.parametrize("duration", [None, 2.0, 1e308])
+def test_a_stuck_time_beyond_any_run_is_a_sensor_that_never_sticks(stuck_from, duration):
+    """From 2^52 steps on (a run has at most 1e9) the fault is never reached: found at once, not by a
+    countdown that float precision never ends (1e23) or an overflow (1e308)."""
+    q = _params_in_time(FaultsConfig(stuck_from=stuck_from, stuck_duration=duration), 0.01)
+    assert (q[STUCK_FROM], q[STUCK_END], q[STUCK_SOURCE]) == (math.inf, math.inf, 0.0)
+
+
+def test_a_stuck_time_just_within_reach_keeps_its_reading():
+    """Below the bound the reading repeated is still the last before stuck_from, found in a step or two."""
+    for stuck_from, dt in ((1e13, 0.01), (4e13, 0.01), (3.0, 0.01), (0.3, 0.1), (0.005, 0.01)):
+        q = _params_in_time(FaultsConfig(stuck_from=stuck_from), dt)
+        k = int(q[STUCK_SOURCE])
+        assert q[STUCK_FROM] == stuck_from and q[STUCK_END] == math.inf
+        assert k * dt < stuck_from and (k == 0 or not (k + 1) * dt < stuck_from)
+
+
+@pytest.mark.parametrize("stuck_from", [1e23, 1e308])
+def test_a_scenario_stuck_beyond_its_run_runs_as_one_without_the_fault(stuck_from):
+    plain = biotrack.simulate(biotrack.load_scenario("line-noise", {"T": 1.0}))
+    never = biotrack.simulate(biotrack.load_scenario("line-noise", {"T": 1.0, "faults.stuck_from": stuck_from}))
+    assert not np.any(never.injected_faults & STUCK)
+    np.testing.assert_array_equal(never.measurement, plain.measurement)
+    np.testing.assert_array_equal(never.estimate, plain.estimate)
 
 
 @pytest.mark.parametrize(

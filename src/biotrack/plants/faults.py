@@ -8,7 +8,8 @@ this order at each step:
 2. outliers: with probability ``outlier_probability`` a measurement gets an extra error drawn from
    N(0, ``outlier_size``^2) on each component (m, m, rad);
 3. stuck sensor: from ``stuck_from`` for ``stuck_duration`` seconds (default: to the end) the sensor
-   repeats its last reading from before ``stuck_from``;
+   repeats its last reading from before ``stuck_from`` (a ``stuck_from`` of ``NEVER_STEPS`` steps or
+   more, beyond any run, is a sensor that never sticks);
 4. dropouts: with probability ``dropout_probability``, and always inside ``dropout_windows``
    ([[start, end], ...] in s, end excluded), the measurement is missing: all NaN.
 
@@ -33,6 +34,13 @@ Windows = Any  # a list of [start, end] pairs, s
 
 OUTLIER, DROPOUT, STUCK, BIAS = 1, 2, 4, 8
 """Flags of ``SimResult.injected_faults``: which faults were injected into each measurement."""
+
+
+NEVER_STEPS = 2.0**52
+"""A time this many steps dt or more from the start is never reached: a run has at most
+``scenario.MAX_STEPS`` (1e9) steps. Below it, consecutive steps k dt are distinct floats, so the
+measurement before ``stuck_from`` is found in a step or two; beyond it they are not (1e23 s at
+dt = 0.01 would be 1e25 steps)."""
 
 
 def _finite_at_least(name, value, low, allow_none=True):
@@ -96,11 +104,12 @@ class FaultsConfig:
 
     def params(self, dt):
         """The parameter vector (slots below) for measurements at times k dt."""
-        stuck_end = math.inf if self.stuck_duration is None else self.stuck_from + self.stuck_duration
-        stuck_from = math.inf if self.stuck_from is None else self.stuck_from
+        never = self.stuck_from is None or not self.stuck_from / dt < NEVER_STEPS  # (inf at 1e308 / 0.01)
+        stuck_end = math.inf if never or self.stuck_duration is None else self.stuck_from + self.stuck_duration
+        stuck_from = math.inf if never else self.stuck_from
         # the reading a stuck sensor repeats: the last before stuck_from (time k dt, as the loop has it), or z_0
         source = 0
-        if self.stuck_from is not None:
+        if not never:
             source = max(0, math.ceil(self.stuck_from / dt) - 1)
             while source > 0 and not source * dt < stuck_from:
                 source -= 1
