@@ -299,6 +299,50 @@ def test_a_sweep_without_a_design_is_one_point_a_scenario(tmp_path):
     assert {p.name for p in written} == {"report.md", "best.csv", "pareto.csv", "points.csv", "pareto.png"}
 
 
+DIVERGING = """
+name = "diverging"
+scenario = "line-noise"
+runs = 20
+seed = 0
+
+[common]
+T = 2.0
+plant.type = "dynamic"
+
+[grid]
+robot.mass = [4.0, 8.0, 1000.0]
+"""
+
+
+def test_a_point_whose_runs_go_non_finite_is_flagged_and_never_ranked(tmp_path):
+    """1000 kg on the default wheels: the dynamic plant goes NaN, which ``biotrack run`` refuses (exit 1).
+    The sweep keeps the rows, flags them, says so, and the report ranks the other points only (the
+    diverged point's measurement_rmse, over the steps before it went NaN, was ranked best)."""
+    s = sw.load_sweep(write(tmp_path, DIVERGING))
+    done = run_cli("sweep", tmp_path / "sweep.toml", "--out", tmp_path / "out", "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    said = " ".join(done.stdout.split())
+    assert "warning: 1 point(s) went non-finite in some run (point 2): flagged (diverged) and not ranked by the report" in said
+    frame = sw.load_results(tmp_path / "out")
+    assert frame.loc[frame.point == 2, "diverged"].all() and not frame.loc[frame.point < 2, "diverged"].any()
+    assert frame.loc[frame.point == 2, "steady_tracking_rmse"].isna().all()  # the numbers as they came
+    summary, _ = sw.write_report(tmp_path / "out")
+    assert summary.points.set_index("point").diverged_runs.to_dict() == {0: 0, 1: 0, 2: 20}
+    assert not summary.best.empty and set(summary.best.point) | set(summary.best.runner_up) <= {0, 1}
+    assert "measurement_rmse" in summary.constant["line-noise"]  # the noise alone at 4 and 8 kg: once point 2's, as the lowest
+    assert 2 not in set(summary.pareto.point)
+    text = (tmp_path / "out" / "report" / "report.md").read_text()
+    assert "### Points that went non-finite (not ranked)" in text and "| 2 | 1000 | 20 of 20 |" in text
+    assert s.scenario(2).plant_config.type == "dynamic"
+
+
+def test_diverged_is_the_rule_biotrack_run_fails_a_run_by():
+    nan = float("nan")
+    flags = sw.diverged({"tracking_rmse": [0.1, nan, 0.2, 0.3], "measurement_rmse": [nan, 0.1, 0.1, 0.1], "peak_speed": [1.0, 1.0, 1.0, float("inf")]})
+    assert flags.tolist() == [False, True, False, True]  # measurement_rmse may have no value in a sound run
+    assert sw.diverged({"measurement_rmse": [nan, 0.1]}).tolist() == [False, False] and sw.diverged({}).size == 0
+
+
 # ---- killed and resumed ----------------------------------------------------------------------------
 
 

@@ -15,6 +15,12 @@ part whole or absent: written to a temporary name and renamed) and ``DIR/sweep.j
 digest of the sweep, the versions); ``resume=True`` writes only the parts not there yet.
 ``load_results(DIR)`` gives every row as one DataFrame; ``write_report(DIR)`` the best settings per
 metric, the Pareto front of peak speed against steady tracking error, and sensitivity figures.
+
+A run that went non-finite (a metric that every sound run has, outside ``MAY_BE_UNDEFINED``, with no
+value: what ``biotrack run`` refuses with exit 1) is recorded as it came and flagged: the ``diverged``
+column of the results, ``diverged_runs`` of the point table. A point with any such run is never
+ranked (best settings, runner-up, Pareto front, sensitivity lines) and the report lists it; the sweep
+says so when it ends.
 """
 
 import hashlib
@@ -35,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import Metrics, __version__, load_scenario, simulate_metrics
+from ..analysis.metrics import MAY_BE_UNDEFINED
 from ..scenario import read_document, shipped_names
 
 SWEEP_KEYS = ("name", "description", "scenario", "runs", "seed", "chunk", "common", "grid", "random", "lhs")
@@ -467,6 +474,18 @@ def _simulate_parts(work, seed):
     return out, time.perf_counter() - start, time.thread_time() - cpu
 
 
+def diverged(per_run):
+    """Per run, True where it went non-finite: a metric outside ``MAY_BE_UNDEFINED`` has no value (the
+    rule by which ``biotrack run`` fails a run). ``per_run``: metric name -> values (arrays or columns)."""
+    flags = None
+    for name, values in per_run.items():
+        bad = ~np.isfinite(np.asarray(values, dtype=float))
+        flags = np.zeros(bad.shape, dtype=bool) if flags is None else flags
+        if name not in MAY_BE_UNDEFINED:
+            flags |= bad
+    return np.zeros(0, dtype=bool) if flags is None else flags
+
+
 def _ranges(runs, chunk):
     """The parts of a point: inclusive run ranges of ``chunk`` runs (the last may be shorter)."""
     return [(lo, min(lo + chunk, runs) - 1) for lo in range(0, runs, chunk)]
@@ -585,6 +604,8 @@ class SweepOutcome:
     worker_seconds: float
     worker_cpu_seconds: float
     client_cpu_seconds: float
+    diverged_points: tuple = ()
+    """The points (ids) of the parts written now with a run that went non-finite (``diverged``)."""
 
     @property
     def busy(self):
@@ -593,8 +614,15 @@ class SweepOutcome:
 
     def __str__(self):
         rate = f", {self.runs_written / self.sweep_seconds:.3g} runs/s" if self.runs_written else ""
-        return (f"{self.parts_written} parts written ({self.parts_skipped} already there) to {self.out} in "
+        text = (f"{self.parts_written} parts written ({self.parts_skipped} already there) to {self.out} in "
                 f"{self.sweep_seconds:.1f} s{rate}")
+        return text + (f"; {_diverged_note(self.diverged_points)}" if self.diverged_points else "")
+
+
+def _diverged_note(points):
+    shown = ", ".join(map(str, points[:20])) + (", ..." if len(points) > 20 else "")
+    return (f"warning: {len(points)} point(s) went non-finite in some run (point {shown}): flagged (diverged) "
+            "and not ranked by the report")
 
 
 def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, progress=None, log=None):
@@ -603,7 +631,8 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
     ``scheduler`` ("tcp://host:port") runs it on that cluster, changing nothing there; else a
     LocalCluster of ``workers`` processes (default: one per core) on 127.0.0.1 runs it. ``resume``
     writes only the parts not there yet, and refuses a folder made from another sweep.
-    ``progress(done, total)`` is called as parts are written, ``log(text)`` with what happens.
+    ``progress(done, total)`` is called as parts are written, ``log(text)`` with what happens. Points
+    with a run that went non-finite are flagged (``SweepOutcome.diverged_points``, logged), not refused.
     """
     require_extra("distributed", "pyarrow")
     from distributed import as_completed
@@ -644,6 +673,7 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
             f"{seconds_per_run * 1e3:.3g} ms a run on a worker")
         sweep_started = time.perf_counter()
         done = runs_done = 0
+        failed = set()
         worker_seconds = worker_cpu_seconds = 0.0
         client_cpu = time.process_time()
         if progress:
@@ -663,13 +693,17 @@ def run_sweep(sweep, out=None, *, scheduler=None, workers=None, resume=False, pr
                 _write_whole(part_path(out, point, lo, hi, sweep.runs), partial(_write_parquet, _part_table(sweep, point, lo, hi, per_run)))
                 done += 1
                 runs_done += hi - lo + 1
+                if diverged(per_run).any():
+                    failed.add(point)
             if progress:
                 progress(done, len(todo))
         sweep_seconds = time.perf_counter() - sweep_started
         client_cpu = time.process_time() - client_cpu
+    if failed:
+        log(_diverged_note(sorted(failed)))
     return SweepOutcome(out, description, len(addresses), chunk, seconds_per_run, len(every), len(every) - len(todo),
                         done, runs_done, len(tasks), start_seconds, warm_up_seconds, sweep_seconds, worker_seconds,
-                        worker_cpu_seconds, client_cpu)
+                        worker_cpu_seconds, client_cpu, tuple(sorted(failed)))
 
 
 def _write_parquet(table, path):
@@ -707,7 +741,9 @@ def _manifest(sweep, chunk, metrics, cluster, workers):
 def load_results(out):
     """Every row a sweep folder holds, as one pandas DataFrame sorted by point and run.
 
-    Columns: ``point``, ``run``, ``scenario``, each swept key by its dotted name, each metric.
+    Columns: ``point``, ``run``, ``scenario``, each swept key by its dotted name, each metric, and
+    ``diverged``: True for a run that went non-finite (``diverged``; the sweep kept its numbers as they
+    came, and its point is not ranked).
     """
     require_extra("pyarrow")
     import pyarrow.dataset as ds
@@ -723,6 +759,8 @@ def load_results(out):
     if twice.any():
         point, run = frame.loc[twice.idxmax(), ["point", "run"]]
         raise ValueError(f"{out}: point {point} run {run} is in more than one part")
+    metrics = [c for c in read_manifest(out)["metrics"] if c in frame.columns]
+    frame["diverged"] = diverged({m: frame[m] for m in metrics}) if metrics else np.zeros(len(frame), dtype=bool)
     return frame
 
 
@@ -731,9 +769,10 @@ def load_results(out):
 
 @dataclass(frozen=True)
 class SweepSummary:
-    """A sweep folder summarised: per point the mean and 95% interval of every metric (``points``),
-    the best point per scenario and metric with its paired margin over the runner-up (``best``), and
-    the Pareto front of peak speed against steady tracking error (``pareto``)."""
+    """A sweep folder summarised: per point the mean and 95% interval of every metric and the count of
+    runs that went non-finite (``points``, ``diverged_runs``), the best point per scenario and metric
+    with its paired margin over the runner-up (``best``), and the Pareto front of peak speed against
+    steady tracking error (``pareto``), both among the points none of whose runs went non-finite."""
 
     manifest: dict
     results: object
@@ -752,14 +791,27 @@ class SweepSummary:
     def complete(self):
         return self.parts_present == self.parts_expected
 
+    @property
+    def diverged(self):
+        """The rows of ``points`` with a run that went non-finite: never ranked."""
+        return self.points[self.points.diverged_runs > 0]
+
+    @property
+    def sound(self):
+        """The rows of ``points`` none of whose runs went non-finite: the ones ranked."""
+        return self.points[self.points.diverged_runs == 0]
+
 
 def _point_table(manifest, results):
     import pandas as pd
 
     rows = []
     for point, group in results.groupby("point", sort=True):
-        row = {"point": int(point), "scenario": group["scenario"].iat[0], **{k: group[k].iat[0] for k in manifest["keys"]}, "runs": len(group)}
-        for name, s in Metrics({m: group[m].to_numpy() for m in manifest["metrics"]}).summary().items():
+        row = {"point": int(point), "scenario": group["scenario"].iat[0], **{k: group[k].iat[0] for k in manifest["keys"]}, "runs": len(group),
+               "diverged_runs": int(group["diverged"].sum())}
+        with np.errstate(invalid="ignore"):  # the spread of a diverged point's NaN: NaN
+            summaries = Metrics({m: group[m].to_numpy() for m in manifest["metrics"]}).summary()
+        for name, s in summaries.items():
             row[name] = s["mean"]
             row[f"{name}_ci_low"], row[f"{name}_ci_high"] = s["ci95"]
         rows.append(row)
@@ -767,12 +819,13 @@ def _point_table(manifest, results):
 
 
 def _best_table(manifest, results, points):
-    """Per scenario and metric the best point; ``margin`` is the paired mean by which it beats the
-    runner-up over the same runs (common random numbers), with its 95% interval."""
+    """Per scenario and metric the best point, among those none of whose runs went non-finite;
+    ``margin`` is the paired mean by which it beats the runner-up over the same runs (common random
+    numbers), with its 95% interval."""
     import pandas as pd
 
     rows, constant = [], {}
-    for scenario, table in points.groupby("scenario", sort=False):
+    for scenario, table in points[points.diverged_runs == 0].groupby("scenario", sort=False):
         for m in manifest["metrics"]:
             if table[m].max() - table[m].min() <= 1e-9 * table[m].abs().max():  # rounding alone
                 constant.setdefault(scenario, []).append(m)
@@ -801,10 +854,11 @@ def _best_table(manifest, results, points):
 
 
 def _pareto_table(manifest, points):
-    """The points no other point of their scenario beats on both peak speed and steady tracking error."""
+    """The points no other point of their scenario beats on both peak speed and steady tracking error
+    (among those none of whose runs went non-finite)."""
     x_name, y_name = PARETO
     keep = []
-    for _, table in points.groupby("scenario", sort=False):
+    for _, table in points[points.diverged_runs == 0].groupby("scenario", sort=False):
         x, y = table[x_name].to_numpy(), table[y_name].to_numpy()
         front = [i for i in range(len(table)) if not np.any((x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i])))]
         keep.append(table.iloc[front].sort_values(x_name, kind="stable"))
@@ -812,6 +866,8 @@ def _pareto_table(manifest, points):
                y_name, f"{y_name}_ci_low", f"{y_name}_ci_high"]
     import pandas as pd
 
+    if not keep:
+        return pd.DataFrame(columns=columns)
     return pd.concat(keep)[columns].reset_index(drop=True)
 
 
@@ -877,9 +933,16 @@ def _markdown(summary, figures):
         lines += [_md_table(header, rows), ""]
         if summary.constant.get(scenario):
             lines += [f"The same at every point: {', '.join(summary.constant[scenario])}.", ""]
+        failed = summary.diverged[summary.diverged.scenario == scenario]
+        if len(failed):
+            lines += ["### Points that went non-finite (not ranked)", "",
+                      f"{len(failed)} point(s) with runs whose simulation went non-finite (a metric with no value, as `biotrack run` "
+                      "refuses a run): their rows are kept, flagged `diverged`, and they are left out of every ranking here.", ""]
+            lines += [_md_table(["point", *[short[k] for k in keys], "runs that went non-finite"],
+                                [[int(r.point), *[r[k] for k in keys], f"{int(r.diverged_runs)} of {int(r.runs)}"] for _, r in failed.iterrows()]), ""]
         front = summary.pareto[summary.pareto.scenario == scenario]
         lines += ["### Pareto front: peak speed against steady tracking error", "",
-                  f"The {len(front)} points of {int((summary.points.scenario == scenario).sum())} that no other point beats on both "
+                  f"The {len(front)} points of {int((summary.sound.scenario == scenario).sum())} that no other point beats on both "
                   "(lower is better for each), by peak speed.", ""]
         header = ["point", *[short[k] for k in keys], "peak_speed (m/s)", "steady_tracking_rmse (m)"]
         rows = [[int(r.point), *[r[k] for k in keys], f"{r.peak_speed:.4g} [{r.peak_speed_ci_low:.4g}, {r.peak_speed_ci_high:.4g}]",
@@ -900,7 +963,7 @@ def _pareto_figure(summary, path):
     fig = Figure(figsize=(5 * len(scenarios), 4.2), layout="constrained")
     axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
     for ax, scenario in zip(axes, scenarios):
-        table = summary.points[summary.points.scenario == scenario]
+        table = summary.sound[summary.sound.scenario == scenario]
         front = summary.pareto[summary.pareto.scenario == scenario]
         ax.scatter(table[x_name], table[y_name], s=10, color="0.6", label=f"all {len(table)} points")
         ax.plot(front[x_name], front[y_name], "o-", color="C3", ms=4, lw=1, drawstyle="steps-post", label=f"Pareto front ({len(front)})")
@@ -917,21 +980,23 @@ def _pareto_figure(summary, path):
 
 def _sensitivity_figure(summary, metric, path):
     """The metric's point means against each swept key, a colour per scenario; the line is the mean
-    over the other keys at each value (or in eight bins of equal count, for sampled keys)."""
+    over the other keys at each value (or in eight bins of equal count, for sampled keys). Points with a
+    run that went non-finite are left out."""
     from matplotlib.figure import Figure
 
     from ..analysis.metrics import UNITS
 
     keys, kinds, scenarios = summary.keys, summary.manifest["kinds"], summary.manifest["scenarios"]
+    points = summary.sound
     cols = min(len(keys), 3)
     rows = math.ceil(len(keys) / cols)
     fig = Figure(figsize=(4 * cols, 3.1 * rows + 0.4), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, key in zip(axes, keys):
         numeric = kinds[key] in ("int", "float")
-        labels = sorted(summary.points[key].unique(), key=str) if not numeric else None
+        labels = sorted(points[key].unique(), key=str) if not numeric else None
         for i, scenario in enumerate(scenarios):
-            table = summary.points[summary.points.scenario == scenario]
+            table = points[points.scenario == scenario]
             x = table[key].to_numpy(dtype=float) if numeric else np.array([labels.index(v) for v in table[key]], dtype=float)
             y = table[metric].to_numpy()
             ax.scatter(x, y, s=8, alpha=0.45, color=f"C{i}", label=scenario if len(scenarios) > 1 else None)
@@ -942,9 +1007,9 @@ def _sensitivity_figure(summary, metric, path):
                 bins = np.array_split(np.argsort(x, kind="stable"), 8)
                 centres, means = [x[b].mean() for b in bins], [y[b].mean() for b in bins]
             ax.plot(centres, means, "-", color=f"C{i}", lw=1.5)
-        if numeric and summary.points[key].min() > 0 and summary.points[key].max() >= 100 * summary.points[key].min():
+        if numeric and points[key].min() > 0 and points[key].max() >= 100 * points[key].min():
             ax.set_xscale("log")  # keys over decades, such as noise variances
-        positive = summary.points[metric].to_numpy()
+        positive = points[metric].to_numpy()
         if positive.min() > 0 and positive.max() > 20 * positive.min():
             ax.set_yscale("log")
         if not numeric:
@@ -1023,6 +1088,12 @@ def console_tables(summary, metrics=("steady_tracking_rmse", "tracking_rmse", "p
         for _, r in front.iterrows():
             t.add_row(str(int(r.point)), f"{r.peak_speed:.3g}", f"{r.steady_tracking_rmse:.3g}", *[_fmt(r[k], 3) for k in keys])
         tables.append(t)
+        failed = summary.diverged[summary.diverged.scenario == scenario]
+        if len(failed):
+            t = table(f"{scenario}: points that went non-finite (not ranked)", ("point", "runs", *[short[k] for k in keys]))
+            for _, r in failed.iterrows():
+                t.add_row(str(int(r.point)), f"{int(r.diverged_runs)} of {int(r.runs)}", *[_fmt(r[k], 3) for k in keys])
+            tables.append(t)
         named = sorted(set(best.point))
         if keys and named:
             t = table(f"{scenario}: settings of the best points", ("point", *[short[k] for k in keys]))
