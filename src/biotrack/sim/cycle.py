@@ -290,6 +290,8 @@ def _fused(filters, belief, z):
     filter; the status of the sample: what was done with each part (MISSING only when every part was)."""
     done, missing = np.zeros(belief.runs, dtype=np.int8), np.ones(belief.runs, dtype=bool)
     for i, filt in enumerate(filters):
+        if not np.isfinite(z[:, i]).any():  # read by no run (not due, or a landmark no robot sees): nothing to correct
+            continue
         belief = filt.update_state(belief, z[:, i])
         done |= belief.status & ~np.int8(MISSING)
         missing &= (belief.status & MISSING) != 0
