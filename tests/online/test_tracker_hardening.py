@@ -115,6 +115,9 @@ def _parts():
         ({"gate_probability": True}, ValueError, r"^gate_probability must be a probability"),
         ({"gate_probability": "0.9"}, ValueError, r"^gate_probability must be a probability"),
         ({"gate_probability": math.nan, "filter": None}, ValueError, r"^gate_probability"),  # no filter to take it: still refused
+        ({"seed": -1}, ValueError, r"^seed must be an integer >= 0 .*got -1"),
+        ({"seed": 1.5}, ValueError, r"^seed must be an integer >= 0"),
+        ({"seed": None}, ValueError, r"^seed must be an integer >= 0"),
         ({"reacquire_after": 0}, ValueError, r"^reacquire_after must be an integer >= 1 .*or None for never, got 0"),
         ({"reacquire_after": 2.5}, ValueError, r"^reacquire_after must be an integer >= 1"),
         ({"reacquire_after": math.nan}, ValueError, r"^reacquire_after must be an integer >= 1"),

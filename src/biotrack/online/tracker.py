@@ -87,7 +87,7 @@ class ReacquiredWarning(RuntimeWarning):
     """The gate refused ``Tracker.reacquire_after`` poses in a row and the filter started afresh from the measured pose."""
 
 
-def _check_components(reference, controller, filt, limits, gate_probability, reacquire_after):
+def _check_components(reference, controller, filt, limits, seed, gate_probability, reacquire_after):
     """Refuse, where they enter, components that are not components and numbers that are not numbers."""
     if not isinstance(reference, Reference):
         raise TypeError(f"reference must be a biotrack Reference (Line, Circle, Ellipse, FigureEight or FunctionReference from "
@@ -100,6 +100,8 @@ def _check_components(reference, controller, filt, limits, gate_probability, rea
                         f"(no filter: the controller sees z), got {filt!r}")
     if limits is not None and not isinstance(limits, CommandLimits):
         raise TypeError(f"limits must be a CommandLimits (biotrack.control.CommandLimits) or None (no limits), got {limits!r}")
+    if not (isinstance(seed, numbers.Integral) and not isinstance(seed, bool) and seed >= 0):
+        raise ValueError(f"seed must be an integer >= 0 (the seed of a filter that draws random numbers, as run 0), got {seed!r}")
     p = gate_probability
     if p is not None and not (isinstance(p, numbers.Real) and not isinstance(p, bool) and 0 < p < 1):
         raise ValueError(f"gate_probability must be a probability in (0, 1), or None for no gate, got {p!r}")
@@ -150,10 +152,10 @@ class Tracker:
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
                  limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE,
                  reacquire_after: "int | None" = REACQUIRE_AFTER):
-        _check_components(reference, controller, filter, limits, gate_probability, reacquire_after)
+        _check_components(reference, controller, filter, limits, seed, gate_probability, reacquire_after)
         self._dt = check_time_step(dt)
         self._reacquire_after = None if reacquire_after is None else int(reacquire_after)
-        self._seed = seed
+        self._seed = int(seed)
         self._reference = reference
         self._controller = controller
         self._limits = limits if limits is not None else CommandLimits()
