@@ -281,7 +281,7 @@ def sensor_filters(filt, sensor):
         return [filt]
     if not (dataclasses.is_dataclass(filt) and hasattr(filt, "model")):
         raise ValueError(f"the {sensor.type} sensor needs a filter with a measurement model (a dataclass with a model "
-                         f"field, as the built-in filters): {type(filt).__name__} has none")
+                         f"field, as the built-in filters): {filt.__class__.__name__} has none")
     return [dataclasses.replace(filt, model=model) for model in sensor.models()]
 
 
