@@ -35,6 +35,7 @@ from .estimation import (
     UnscentedKalmanFilter,
     check_covariance,
 )
+from .estimation.models import sensor_models
 from .plants.config import PlantConfig
 from .plants.drivetrain import Body
 from .plants.faults import FaultsConfig
@@ -266,7 +267,7 @@ class FilterConfig:
 
     def build(self, noise: NoiseConfig, sensor: SensorConfig = None):
         """The filter object, with noise's Q and the sensor's R (``noise.R`` for the pose sensor) where this
-        section gives none; its measurement model the sensor's (``SensorConfig.models``: the first part's)."""
+        section gives none; its measurement model the sensor's (``sensor_models``: the first part's)."""
         sensor = SensorConfig() if sensor is None else sensor
         Q = noise.Q if self.Q is None else self.Q
         if self.type == "none":
@@ -278,7 +279,7 @@ class FilterConfig:
         R = check_covariance(where, R, sensor.kind.SIZE)
         if np.linalg.eigvalsh(R).min() <= 0:
             raise ValueError(f"{where} must be positive definite for the {self.type.upper()}")
-        model = sensor.models()[0]
+        model = sensor_models(sensor)[0]
         health = {"gate_probability": self.gate_probability, "on_bad_covariance": self.on_bad_covariance}
         if self.type == "ekf":
             return ExtendedKalmanFilter(model=model, Q=Q, R=R, **health)

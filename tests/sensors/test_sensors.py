@@ -1,6 +1,7 @@
 """The sensor kinds: h and its Jacobian, what a robot sees, the readings' statistics and timing, the
 scenario's rules, and the filters on each kind (consistency on the landmark circle)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -212,3 +213,35 @@ def test_a_late_reading_is_fused_at_its_own_time():
 def test_the_tracker_refuses_a_sensor_it_does_not_read_naming_it(name):
     with pytest.raises(ValueError, match="the Tracker's step.t, z. takes the thesis's sensor's pose"):
         biotrack.Tracker.from_scenario(name)
+
+
+def _object_twin(component):
+    """The component as an instance of a subclass the compiled loop does not know: the objects run it."""
+    twin = type("Own" + type(component).__name__, (type(component),), {})
+    return twin(**{f.name: getattr(component, f.name) for f in dataclasses.fields(component)})
+
+
+@pytest.mark.parametrize(("name", "keys"), [
+    ("circle-landmarks", {}),
+    ("circle-landmarks", {"filter.type": "ekf", "filter.gate_probability": 0.99}),
+    ("line-position", {}),
+    ("line-landmarks", {"sensor.correlation_time": 0.5, "disturbance.measurement_dof": 5.0, "sensor.range_std_slope": 0.01}),
+    ("line-noise", {"sensor.rate": 20.0, "sensor.correlation_time": 0.2}),
+    ("line-noise", {"sensor.rate": 20.0, "filter.type": "none"}),
+])
+def test_the_compiled_loop_reads_every_sensor_as_the_objects_do_to_1e_12(name, keys):
+    sc = biotrack.load_scenario(name, keys)
+    assert cycle.compiled_path(sc.controller.build(), sc.build_filter(), sc.plant, sensor=sc.sensor)
+    compiled = biotrack.simulate(sc, runs=[0, 3, 17])
+    objects = biotrack.simulate(sc, runs=[0, 3, 17], controller=_object_twin(sc.controller.build()))
+    for field in ("true_pose", "estimate", "covariance", "v", "w", "readings", "measurement"):
+        np.testing.assert_allclose(getattr(compiled, field), getattr(objects, field), rtol=0, atol=1e-12, err_msg=field)
+    np.testing.assert_array_equal(compiled.measurement_status, objects.measurement_status)
+    streamed = biotrack.simulate_metrics(sc, runs=[0, 3, 17]).per_run
+    for metric, values in compiled.metrics().per_run.items():
+        np.testing.assert_allclose(streamed[metric], values, rtol=1e-9, atol=1e-12, err_msg=metric)
+
+
+def test_a_late_sensor_runs_through_the_objects():
+    sc = biotrack.load_scenario("circle-landmarks", {"sensor.delay": 0.05})
+    assert not cycle.compiled_path(sc.controller.build(), sc.build_filter(), sc.plant, sensor=sc.sensor)

@@ -35,6 +35,7 @@ from .. import vmath
 from .._jit import jit, jit_inline, jit_piece
 from ..geometry import wrap_scalar
 from ..robot import unicycle_step
+from ..sensors.landmarks import range_bearing
 from ..vmath import dot3, fma
 from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covariance
 
@@ -464,16 +465,139 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     return x, P, USED if accepted else REJECTED, exact
 
 
+# ---- a reading of two components: a position (x, y) or a landmark's (range, bearing) ------------------
+# The thesis's sensor reads the pose; the others' readings have two components, each with its own h
+# (``sensors.position``, ``sensors.landmarks``: ``sensor_kind``, the reading's parameters ``mark``). R is
+# then the 2x2 upper-left block of the R slots, the gate that of two components.
+
+SENSOR_POSITION, SENSOR_LANDMARKS = 1, 2
+"""The sensor kinds of ``update_reading`` (``sensors.compiled``'s codes)."""
+
+
+@jit_inline
+def _h2(sensor_kind, X, mark):
+    """h of the point X: (x, y), or (range, bearing) to the landmark ``mark``, as ``sensors`` writes it."""
+    if sensor_kind == SENSOR_LANDMARKS:
+        return range_bearing(X[0], X[1], X[2], mark[0], mark[1])
+    return X[0], X[1]
+
+
+@jit_inline
+def _residual2(sensor_kind, a, b):
+    """a - b of two readings, a bearing's difference wrapped."""
+    d1 = a[1] - b[1]
+    return a[0] - b[0], wrap_scalar(d1) if sensor_kind == SENSOR_LANDMARKS else d1
+
+
+@jit
+def _ukf_innovation2(sensor_kind, x, P, z, R, Wm, Wc, scale, mark):
+    """The UKF's innovation (2.42-2.45) of a two-component reading: the points of (x, P) through h, z_hat
+    their mean (about the first, a bearing on the circle), S = R + their weighted outer products, Pxz
+    their cross products with the points' offsets from x (the heading's wrapped); (y, S, Pxz)."""
+    X = pose_sigma_points(x, P, scale)
+    Z = (_h2(sensor_kind, X[0], mark), _h2(sensor_kind, X[1], mark), _h2(sensor_kind, X[2], mark), _h2(sensor_kind, X[3], mark),
+         _h2(sensor_kind, X[4], mark), _h2(sensor_kind, X[5], mark), _h2(sensor_kind, X[6], mark))
+    s0 = s1 = 0.0
+    for i in range(1, 7):
+        d0, d1 = _residual2(sensor_kind, Z[i], Z[0])
+        s0 += Wm[i] * d0
+        s1 += Wm[i] * d1
+    zh = (Z[0][0] + s0, Z[0][1] + s1)
+    if sensor_kind == SENSOR_LANDMARKS:
+        zh = (zh[0], wrap_scalar(zh[1]))
+    s00, s01, s11 = R
+    c00 = c01 = c10 = c11 = c20 = c21 = 0.0
+    for i in range(7):
+        d0, d1 = _residual2(sensor_kind, Z[i], zh)
+        e0, e1, e2 = X[i][0] - x[0], X[i][1] - x[1], wrap_scalar(X[i][2] - x[2])
+        s00 += Wc[i] * (d0 * d0)
+        s01 += Wc[i] * (d0 * d1)
+        s11 += Wc[i] * (d1 * d1)
+        c00 += Wc[i] * (e0 * d0)
+        c01 += Wc[i] * (e0 * d1)
+        c10 += Wc[i] * (e1 * d0)
+        c11 += Wc[i] * (e1 * d1)
+        c20 += Wc[i] * (e2 * d0)
+        c21 += Wc[i] * (e2 * d1)
+    return _residual2(sensor_kind, z, zh), (s00, s01, s11), (c00, c01, c10, c11, c20, c21)
+
+
+@jit_inline
+def _ekf_innovation2(sensor_kind, x, P, z, R, mark):
+    """The EKF's innovation (2.28-2.30) of a two-component reading: y = z - h(x), S = H P H^T + R, P H^T."""
+    p00, p01, p02, p11, p12, p22 = P
+    if sensor_kind == SENSOR_LANDMARKS:
+        dx, dy = mark[0] - x[0], mark[1] - x[1]
+        q = dx * dx + dy * dy
+        r = math.sqrt(q)
+        a0, a1, a2 = -dx / r, -dy / r, 0.0  # the rows of H (sensors.landmarks.H)
+        b0, b1, b2 = dy / q, -dx / q, -1.0
+    else:
+        a0, a1, a2, b0, b1, b2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
+    c00, c10, c20 = dot3(p00, p01, p02, a0, a1, a2), dot3(p01, p11, p12, a0, a1, a2), dot3(p02, p12, p22, a0, a1, a2)  # P H^T
+    c01, c11, c21 = dot3(p00, p01, p02, b0, b1, b2), dot3(p01, p11, p12, b0, b1, b2), dot3(p02, p12, p22, b0, b1, b2)
+    S = (dot3(a0, a1, a2, c00, c10, c20) + R[0], dot3(a0, a1, a2, c01, c11, c21) + R[1], dot3(b0, b1, b2, c01, c11, c21) + R[2])
+    return _residual2(sensor_kind, z, _h2(sensor_kind, x, mark)), S, (c00, c01, c10, c11, c20, c21)
+
+
+@jit_inline
+def _correct2(x, P, y, S, C, gate):
+    """x + K y and P - K S K^T (= P - K C^T, kept symmetric) with K = C S^-1 for a two-component reading
+    (S (s00, s01, s11), C = Pxz row-major 3x2), the heading wrapped; refused (REJECTED) when its NIS
+    y^T S^-1 y is above ``gate`` or not a number; (x, P, status), P checked."""
+    s00, s01, s11 = S
+    det = fma(s00, s11, -(s01 * s01))
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    y0, y1 = y
+    nis = y0 * fma(i00, y0, i01 * y1) + y1 * fma(i01, y0, i11 * y1)
+    if not nis <= gate:
+        return x, P, REJECTED
+    c00, c01, c10, c11, c20, c21 = C
+    k00, k01 = fma(c00, i00, c01 * i01), fma(c00, i01, c01 * i11)
+    k10, k11 = fma(c10, i00, c11 * i01), fma(c10, i01, c11 * i11)
+    k20, k21 = fma(c20, i00, c21 * i01), fma(c20, i01, c21 * i11)
+    x_new = (x[0] + fma(k00, y0, k01 * y1), x[1] + fma(k10, y0, k11 * y1), wrap_scalar(x[2] + fma(k20, y0, k21 * y1)))
+    p00, p01, p02, p11, p12, p22 = P
+    q00 = p00 - fma(k00, c00, k01 * c01)
+    q11 = p11 - fma(k10, c10, k11 * c11)
+    q22 = p22 - fma(k20, c20, k21 * c21)
+    q01 = 0.5 * ((p01 - fma(k00, c10, k01 * c11)) + (p01 - fma(k10, c00, k11 * c01)))
+    q02 = 0.5 * ((p02 - fma(k00, c20, k01 * c21)) + (p02 - fma(k20, c00, k21 * c01)))
+    q12 = 0.5 * ((p12 - fma(k10, c20, k11 * c21)) + (p12 - fma(k20, c10, k21 * c11)))
+    P_new, repaired = checked_covariance((q00, q01, q02, q11, q12, q22))
+    return x_new, P_new, USED | repaired
+
+
+@jit_piece
+def update_reading(kind, sensor_kind, p, x, P, z, mark):
+    """The correction of a filter of this ``kind`` (UKF or EKF) and parameters p with one reading z (a
+    2-tuple) of a position or landmark sensor (``sensor_kind``; ``mark`` the landmark's position); a
+    reading not whole is MISSING (x and P as they were). (x, P, status)."""
+    if not ((abs(z[0]) < math.inf) & (abs(z[1]) < math.inf)):
+        return x, P, MISSING
+    R = (p[R6], p[R6 + 1], p[R6 + 3])
+    if kind == UKF:
+        y, S, C = _ukf_innovation2(sensor_kind, x, P, z, R, _seven(p, WM), _seven(p, WC), p[SCALE], mark)
+    else:
+        y, S, C = _ekf_innovation2(sensor_kind, x, P, z, R, mark)
+    return _correct2(x, P, y, S, C, p[GATES + 2])
+
+
 def filter_params(Q=None, R=None, weights=NO_WEIGHTS, gates=(np.inf,) * 4, raise_on_repair=False):
-    """A filter's parameter vector in the slots above (Q and R as 3x3 matrices; zeros where not given)."""
+    """A filter's parameter vector in the slots above (Q and R as 3x3 matrices, or R as the 2x2 of a
+    two-component reading, kept in its upper-left block; zeros where not given)."""
     p = np.zeros(PARAMS_SIZE)
     if Q is not None:
         p[Q6 : Q6 + 6] = sym6(Q)
     if R is not None:
-        p[R6 : R6 + 6] = sym6(R)
+        R = np.asarray(R, dtype=float)
+        block = np.zeros((3, 3))
+        block[: R.shape[0], : R.shape[1]] = R
+        p[R6 : R6 + 6] = sym6(block)
     Wm, Wc, scale = weights
     p[WM : WM + 7], p[WC : WC + 7], p[SCALE] = Wm, Wc, scale
-    p[GATES : GATES + 4] = gates
+    gates = np.asarray(gates, dtype=float)
+    p[GATES : GATES + 4] = np.concatenate([gates, np.full(4 - gates.size, np.inf)])
     p[RAISE] = float(raise_on_repair)
     return p
 

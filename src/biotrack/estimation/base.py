@@ -110,7 +110,8 @@ class Filter(Stepwise):
             raise ValueError(f"filter.on_bad_covariance must be 'repair' or 'raise', got {self.on_bad_covariance!r}")
         object.__setattr__(self, "_gate", gate_thresholds(p, m.m))
         object.__setattr__(self, "_pose", m.is_unicycle_pose)  # the thesis's model: the kernels of ``pose``
-        if self._pose:  # the parameters of the pose kernels (a UKF sets its sigma-point weights too)
+        object.__setattr__(self, "_unicycle", m.is_unicycle and m.m <= 3)  # its motion: the prediction of ``pose``
+        if self._unicycle:  # the parameters of the pose kernels (a UKF sets its sigma-point weights too)
             params = pose.filter_params(self.Q, self.R, self._pose_weights(), self._gate, self.on_bad_covariance == "raise")
             object.__setattr__(self, "_pose_params", params)
 
@@ -120,7 +121,8 @@ class Filter(Stepwise):
 
     spec = None
     """The compiled cycle's kind and parameters (``biotrack.specs``): the EKF's and the UKF's on the
-    thesis's model; None for every other filter."""
+    thesis's motion (its measurement the sensor's: ``sim.cycle.compiled_path`` checks the two agree); None
+    for every other filter."""
 
     def _inputs(self, x, P, u=None, z=None):
         m = self.model

@@ -91,7 +91,7 @@ class KalmanFilter(Filter):
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
-        if self._pose:
+        if self._unicycle:
             return self._checked(pose.predict_batch(pose.EKF, self._pose_params, x, P, u, check_time_step(dt)), "filter predict")
         return self._checked(_ekf_predict_batch(x, P, u, check_time_step(dt), m.f, m.F, m.params, self.Q), "filter predict")
 
@@ -126,6 +126,6 @@ class ExtendedKalmanFilter(KalmanFilter):
     @property
     def spec(self):
         """The compiled cycle's kind and parameters on the thesis's model (None for a subclass or another model)."""
-        if type(self) is not ExtendedKalmanFilter or not self._pose or self.model.H is not pose_measurement_jacobian:
+        if type(self) is not ExtendedKalmanFilter or not self._unicycle or (self._pose and self.model.H is not pose_measurement_jacobian):
             return None
         return Spec(pose.EKF, self._pose_params)

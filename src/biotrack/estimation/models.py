@@ -55,14 +55,23 @@ class StateSpaceModel:
             object.__setattr__(self, name, mask)
 
     @property
+    def is_unicycle(self):
+        """True for the thesis's motion, the Euler unicycle (2.50) on the pose, whatever the measurement:
+        its prediction has kernels of its own (``_pose_kernels``)."""
+        return (
+            self.f is unicycle_model
+            and self.F in (None, unicycle_jacobian)
+            and (self.n, self.nu) == (3, 2)
+            and np.array_equal(self.state_angles, POSE_ANGLES)
+        )
+
+    @property
     def is_unicycle_pose(self):
         """True for the thesis's model (``unicycle_pose_model``), which has kernels of its own (``pose``)."""
         return (
-            self.f is unicycle_model
+            self.is_unicycle
             and self.h is pose_measurement
-            and self.F in (None, unicycle_jacobian)
-            and (self.n, self.m, self.nu) == (3, 3, 2)
-            and np.array_equal(self.state_angles, POSE_ANGLES)
+            and self.m == 3
             and np.array_equal(self.meas_angles, POSE_ANGLES)
         )
 
@@ -141,3 +150,14 @@ def linear_model(A, B, H):
     m, nu = H.shape[0], B.shape[1]
     params = np.concatenate([[n, nu, m], A.ravel(), B.ravel(), H.ravel()])
     return StateSpaceModel(f=linear_f, h=linear_h, F=linear_F, H=linear_H, n=n, m=m, nu=nu, params=params)
+
+
+def sensor_models(sensor):
+    """One measurement model per part of a sensor's sample (a ``biotrack.sensors.SensorConfig``): the
+    unicycle (2.50) with the sensor's h, its Jacobian and the angles of its reading, h's parameters the
+    part's (a landmark's position); the thesis's model for the pose sensor."""
+    k = sensor.kind
+    if k.NAME == "pose":
+        return [unicycle_pose_model()]
+    return [StateSpaceModel(f=unicycle_model, h=k.h, F=unicycle_jacobian, H=k.H, n=3, m=k.SIZE, nu=2, params=params,
+                            state_angles=POSE_ANGLES, meas_angles=k.ANGLES) for params in sensor.parts()]

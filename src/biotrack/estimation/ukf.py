@@ -120,12 +120,12 @@ class UnscentedKalmanFilter(Filter):
     @property
     def spec(self):
         """The compiled cycle's kind and parameters on the thesis's model (None for a subclass or another model)."""
-        return Spec(pose.UKF, self._pose_params) if type(self) is UnscentedKalmanFilter and self._pose else None
+        return Spec(pose.UKF, self._pose_params) if type(self) is UnscentedKalmanFilter and self._unicycle else None
 
     def predict_with_status(self, x, P, u, dt):
         x, P, u = self._inputs(x, P, u=u)
         m = self.model
-        if self._pose:
+        if self._unicycle:
             return self._checked(pose.predict_batch(pose.UKF, self._pose_params, x, P, u, check_time_step(dt)), "filter predict")
         step = _ukf_predict_batch(x, P, u, check_time_step(dt), m.f, m.params, self.Q, *self._weights, m.state_angles)
         return self._checked(step, "filter predict")

@@ -4,8 +4,8 @@ A sensor kind is a module of this package (``pose``, ``position``, ``landmarks``
 h(x, params) -> z and its Jacobian H once, with the angle components of z (their residuals wrapped),
 the readings one sample holds (``parts``: one, or one per landmark, each with h's parameters) and
 which of them a robot at a pose gets (``readable``). The same h makes the simulated readings
-(``Readings``) and drives the filter (``SensorConfig.models``: one measurement model per part), so no
-filter knows a sensor by name.
+(``Readings``, ``compiled.read``) and drives the filter (``estimation.models.sensor_models``: one measurement
+model per part), so no filter knows a sensor by name.
 
 Timing: ``rate`` (Hz; 0: a reading every step) samples the sensor on its own clock (a step reads when
 a sample time falls in it); ``delay`` (s, a whole number of steps) is how late a reading reaches the
@@ -18,23 +18,23 @@ standard deviation.
 """
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..checks import check_covariance
-from ..estimation.models import StateSpaceModel, unicycle_pose_model
-from ..geometry import POSE_ANGLES, TWO_PI, wrap_angle
-from ..robot import unicycle_jacobian, unicycle_model
-from . import landmarks, pose, position
+from ..geometry import TWO_PI
+from ..noise.pcg64 import run_state, seed_words
+from . import compiled, landmarks, pose, position
 
 KINDS = {module.NAME: module for module in (pose, position, landmarks)}
 """The sensor kinds by ``sensor.type``."""
 MAX_LANDMARKS = 64
 """The most landmarks a map may have."""
 STREAM = 7
-"""The sensor's own random stream of a run (beside the world's, ``sim.cycle``)."""
+"""The sensor's own random stream of a run, spawn_key (run, STREAM) (beside the world's, ``sim.cycle``, and
+the faults', ``plants.faults``)."""
 
 
 def kind_module(name):
@@ -133,14 +133,6 @@ class SensorConfig:
         """h's parameters of each reading of one sample (one, or one per landmark)."""
         return self.kind.parts(self)
 
-    def models(self):
-        """One measurement model per part: the unicycle (2.50) with this sensor's h, its Jacobian and angles."""
-        if self.kind is pose:
-            return [unicycle_pose_model()]
-        k = self.kind
-        base = StateSpaceModel(f=unicycle_model, h=k.h, F=unicycle_jacobian, H=k.H, n=3, m=k.SIZE, nu=2,
-                               state_angles=POSE_ANGLES, meas_angles=k.ANGLES)
-        return [replace(base, params=params) for params in self.parts()]
 
     def check_timing(self, dt, T):
         """Raise when the rate or the delay does not fit the scenario's step dt and horizon T."""
@@ -165,51 +157,45 @@ class SensorConfig:
 
 
 class Readings:
-    """The readings of a batch of runs, sample by sample: z = h(p) + e where the sensor sees.
+    """The readings of a batch of runs, sample by sample: z = h(p) + e where the sensor sees (``compiled.read``).
 
-    The unit errors of every sample of a run are drawn when the batch starts from the run's own
-    stream (seed, run id, ``STREAM``), so run i reads the same numbers alone as in any batch; a reading
-    not taken (not due, or a landmark not seen) is NaN.
+    Each run draws its errors from its own stream (``compiled``), so run i reads the same numbers alone
+    as in any batch, and as in the compiled cycle; a reading not taken (not due, or a landmark not seen)
+    is NaN.
     """
 
     def __init__(self, config: SensorConfig, R, dof, seed, run_ids, steps, dt):
         self.config, self.kind = config, config.kind
-        self.due = config.due(steps, dt)
-        self.sample = np.cumsum(self.due) - 1
-        times = np.flatnonzero(self.due) * dt
-        parts, m = len(config.parts()), self.kind.SIZE
-        self.L = np.linalg.cholesky(np.asarray(R, dtype=float))
-        unit = np.empty((len(run_ids), times.size, parts, m))
-        tau = config.correlation_time
-        a = np.exp(-np.diff(times) / tau) if tau > 0 else None
-        for i, run in enumerate(run_ids):
-            rng = np.random.default_rng([int(seed), int(run), STREAM])
-            w = rng.standard_normal((times.size, parts, m))
-            if dof > 0:
-                w *= np.sqrt((dof - 2.0) / rng.chisquare(dof, (times.size, parts)))[..., None]
-            if a is not None:  # e_j = a e_{j-1} + sqrt(1 - a^2) w_j, stationary from e_0 = w_0
-                for j in range(1, times.size):
-                    w[j] = a[j - 1] * w[j - 1] + math.sqrt(1.0 - a[j - 1] ** 2) * w[j]
-            unit[i] = w
-        self.unit = unit
+        self.due, self.coefficient = schedule(config, steps, dt)
+        self.params, self.marks = compiled.params(config, R, dof), compiled.marks(config)
+        words = seed_words(seed)
+        self.gens = np.array([run_state(words, int(run), STREAM) for run in run_ids], dtype=np.uint64).reshape(-1, 4)
+        self.parts, m = len(config.parts()), self.kind.SIZE
+        self.errors = np.zeros((self.parts * m, len(run_ids)))
 
     @property
     def shape(self):
         """(parts, m): the readings of one sample."""
-        return self.unit.shape[2:]
+        return self.parts, self.kind.SIZE
 
     def read(self, k, poses):
         """The sample of step k from the true poses (runs, 3): (runs, parts, m), NaN where none is taken."""
-        out = np.full((poses.shape[0], *self.shape), np.nan)
+        runs = poses.shape[0]
         if not self.due[k]:
-            return out
-        clean = self.kind.expected(self.config, poses)
-        seen = self.kind.readable(self.config, poses, clean)
-        u = self.unit[:, self.sample[k]]
-        z = clean + u @ self.L.T
-        if self.config.range_std_slope:
-            z[..., 0] += self.config.range_std_slope * clean[..., 0] * u[..., 0]
-        angles = self.kind.ANGLES
-        z[..., angles] = wrap_angle(z[..., angles])
-        out[seen] = z[seen]
-        return out
+            return np.full((runs, *self.shape), np.nan)
+        out = np.empty((self.parts * self.kind.SIZE, runs))
+        compiled.read_all(self.kind.KIND, self.params, self.marks, np.ascontiguousarray(poses, dtype=float), float(self.coefficient[k]),
+                          self.gens, self.errors, out)
+        return np.ascontiguousarray(out.T).reshape(runs, *self.shape)
+
+
+def schedule(config, steps, dt):
+    """(due, a): which steps take a sample (``SensorConfig.due``) and the Gauss-Markov coefficient
+    a = exp(-(t_j - t_{j-1}) / tau) of each step's sample (0 at the first, for a white sensor and where
+    no sample is due)."""
+    due = config.due(steps, dt)
+    a = np.zeros(steps + 1)
+    if config.correlation_time > 0:
+        k = np.flatnonzero(due)
+        a[k[1:]] = np.exp(-np.diff(k) * dt / config.correlation_time)
+    return due, a

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from ..geometry import wrap_scalar
 
 NAME = "landmarks"
@@ -23,11 +23,29 @@ MIN_RANGE = 1e-3
 """m: a landmark closer than this is not seen (its bearing is undefined)."""
 
 
+KIND = 2
+"""The kind's code in the compiled cycle (``sensors.compiled``)."""
+
+
+@jit_inline
+def range_bearing(x, y, theta, lx, ly):
+    """(range, bearing) of the landmark (lx, ly) from the pose (x, y, theta): h, written once."""
+    dx, dy = lx - x, ly - y
+    return math.sqrt(dx * dx + dy * dy), wrap_scalar(math.atan2(dy, dx) - theta)
+
+
+@jit_inline
+def visible(r, bearing, max_range, half_fov):
+    """A landmark at that range and bearing is seen: no closer than ``MIN_RANGE``, within ``max_range``
+    and within half the field of view either side of the heading."""
+    return (r >= MIN_RANGE) & (r <= max_range) & (abs(bearing) <= half_fov)
+
+
 @jit
 def h(x, params):
     """(range, bearing) of the landmark params = (l_x, l_y) from the pose x."""
-    dx, dy = params[0] - x[0], params[1] - x[1]
-    return np.array([math.sqrt(dx * dx + dy * dy), wrap_scalar(math.atan2(dy, dx) - x[2])])
+    r, b = range_bearing(x[0], x[1], x[2], params[0], params[1])
+    return np.array([r, b])
 
 
 @jit
@@ -48,7 +66,7 @@ def _all(poses, marks):
     out = np.empty((poses.shape[0], marks.shape[0], 2))
     for i in range(poses.shape[0]):
         for j in range(marks.shape[0]):
-            out[i, j] = h(poses[i], marks[j])
+            out[i, j, 0], out[i, j, 1] = range_bearing(poses[i, 0], poses[i, 1], poses[i, 2], marks[j, 0], marks[j, 1])
     return out
 
 
@@ -65,9 +83,20 @@ def expected(config, poses):
 def readable(config, poses, clean=None):
     """Which landmarks a robot at each pose sees (runs, landmarks): in range and in the field of view."""
     clean = expected(config, poses) if clean is None else clean
-    r, bearing = clean[..., 0], clean[..., 1]
-    limit = math.inf if config.max_range is None else config.max_range
-    return (r >= MIN_RANGE) & (r <= limit) & (np.abs(bearing) <= 0.5 * config.field_of_view)
+    return _visible_all(clean, max_range(config), 0.5 * config.field_of_view)
+
+
+def max_range(config):
+    return math.inf if config.max_range is None else config.max_range
+
+
+@jit
+def _visible_all(clean, limit, half_fov):
+    seen = np.empty(clean.shape[:2], dtype=np.bool_)
+    for i in range(clean.shape[0]):
+        for j in range(clean.shape[1]):
+            seen[i, j] = visible(clean[i, j, 0], clean[i, j, 1], limit, half_fov)
+    return seen
 
 
 def as_pose(readings):

@@ -14,6 +14,8 @@ NAME = "pose"
 SIZE = 3
 """Components of one reading: (x, y, theta)."""
 ANGLES = POSE_ANGLES
+KIND = 0
+"""The kind's code in the compiled cycle (``sensors.compiled``)."""
 h = pose_measurement
 H = pose_measurement_jacobian
 

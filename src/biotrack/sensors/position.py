@@ -13,6 +13,8 @@ from .._jit import jit
 NAME = "position"
 SIZE = 2
 ANGLES = np.array([False, False])
+KIND = 1
+"""The kind's code in the compiled cycle (``sensors.compiled``)."""
 
 
 @jit

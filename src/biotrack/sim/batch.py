@@ -9,6 +9,7 @@ id: it gives the same bits alone, in any lane of any block and on any number of 
 ``sim.simulate`` uses this loop whenever ``cycle.compiled_path`` says so.
 """
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
@@ -21,9 +22,13 @@ from ..control import backstepping, bioinspired, feedback_linearization, sliding
 from ..control.base import soft_start
 from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import STOPPED, USED
-from ..noise.pcg64 import seed_words
+from ..estimation.health import MISSING, STOPPED, USED
+from ..geometry import wrap_scalar
+from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
+from ..sensors import compiled as sensors
+from ..sensors.base import STREAM as SENSOR_STREAM
+from ..sensors.base import schedule
 from . import cycle, streaming
 
 
@@ -38,6 +43,21 @@ class Loop(NamedTuple):
     bounds: tuple  # v_max, w_max, dv_max, dw_max (inf: no limit)
     dt: float
     record: bool
+
+
+THESIS_SENSOR = -1
+"""The sensor kind of a batch read by the thesis's sensor: the world's own pose reading (``cycle.sense``)."""
+POSE_SENSOR, POSITION_SENSOR, LANDMARK_SENSOR = sensors.POSE, sensors.POSITION, sensors.LANDMARKS
+
+
+class SensorLoop(NamedTuple):
+    """A sensor other than the thesis's as the compiled loop takes it (``sensors.compiled``)."""
+
+    params: tuple  # ``sensors.compiled`` slots
+    marks: np.ndarray  # the landmarks (parts, 2)
+    due: np.ndarray  # the steps that take a sample (steps + 1,)
+    coefficient: np.ndarray  # each sample's Gauss-Markov coefficient (steps + 1,)
+    start: tuple  # the filter's first estimate: the start pose and the estimate's offset
 
 
 @jit
@@ -140,8 +160,50 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
             status_[j] = status | extra_[j]
 
 
+@jit_inline
+def _reading_pose(sensor_kind, r_, j):
+    """The pose a sample reads (NaN where it reads none): the pose, a position with no heading, or nothing."""
+    if sensor_kind == POSE_SENSOR:
+        return r_[0, j], r_[1, j], r_[2, j]
+    if sensor_kind == POSITION_SENSOR:
+        return r_[0, j], r_[1, j], math.nan
+    return math.nan, math.nan, math.nan
+
+
+@jit_inline
+def _fuse(filter_kind, sensor_kind, S, marks, p, x, P, r_, j):
+    """Lane j's sample in r_ corrected part by part (the landmarks seen one after the other, as
+    ``cycle.SensorFusion``); (x, P, status), MISSING only where every part was."""
+    if sensor_kind == POSE_SENSOR:
+        return pose.update(filter_kind, p, x, P, (r_[0, j], r_[1, j], r_[2, j]))
+    done, missing = 0, True
+    for i in range(int(S[sensors.PARTS])):
+        x, P, status = pose.update_reading(filter_kind, sensor_kind, p, x, P, (r_[2 * i, j], r_[2 * i + 1, j]), (marks[i, 0], marks[i, 1]))
+        done |= status & ~MISSING
+        missing &= (status & MISSING) != 0
+    return x, P, done | (MISSING if missing else 0)
+
+
 @jit_piece
-def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_):
+    """The filter's half of step k for every lane, read by a sensor of its own (``Sn``): the prediction in a
+    loop over lanes, then, when step k + 1 takes a sample, each lane's readings fused (``_fuse``)."""
+    for j in range(lanes):
+        x, P, status = pose.predict(filter_kind, L.filter, _get3(x_, j), _get6(P_, j), v_[j], w_[j], L.dt)
+        _set3(x_, j, x)
+        _set6(P_, j, P)
+        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        status_[j] = status | extra_[j] | MISSING
+    if Sn.due[k + 1]:
+        for j in range(lanes):
+            x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, _get3(x_, j), _get6(P_, j), r_, j)
+            _set3(x_, j, x)
+            _set6(P_, j, P)
+            status_[j] = (status_[j] & ~MISSING) | status
+
+
+@jit_piece
+def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out):
     """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
     block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
 
@@ -155,8 +217,11 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     comes as an argument: LLVM unrolls a loop of a constant count before it inlines the calls in it, and
     does not vectorise the unrolled copies.
     """
-    pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h = hist
+    pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h, readings_h = hist
     B = LANES  # the arrays' rows: a constant length, so that LLVM knows rows apart
+    own_sensor = sensor_kind != THESIS_SENSOR
+    size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if own_sensor else 1
+    r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream
     physical = W.state_size > signals.FIRST
     dt = L.dt
     steps = v_d.size - 1
@@ -170,11 +235,13 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
     states = np.empty((W.state_size, B))
     acc = np.empty((streaming.SLOTS, B))
     # the loop works on borrowed views (no atomic reference counts as they pass into the pieces), the owners kept to the end
-    owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc)
+    owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc,
+              r_, e_, sgen)
     p_, z_, x_, lam_, held_, P_ = borrowed(p_), borrowed(z_), borrowed(x_), borrowed(lam_), borrowed(held_), borrowed(P_)
     x_before, P_before, law_s, v_, w_ = borrowed(x_before), borrowed(P_before), borrowed(law_s), borrowed(v_), borrowed(w_)
     status_, extra_, flags_, stopped_, exact_ = borrowed(status_), borrowed(extra_), borrowed(flags_), borrowed(stopped_), borrowed(exact_)
     keys, gens, states, acc = borrowed(keys), borrowed(gens), borrowed(states), borrowed(acc)
+    r_, e_, sgen = borrowed(r_), borrowed(e_), borrowed(sgen)
     draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
     for base in range(lo, hi, lanes):
         m = min(lanes, hi - base)
@@ -192,6 +259,17 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
                 P, repaired = pose.checked_covariance(P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
+            if own_sensor:  # the filter starts at the start pose and corrects with the first sample
+                g = run_state(words, run_ids[base + min(j, m - 1)], SENSOR_STREAM)
+                for q in range(size):
+                    e_[q, j] = 0.0
+                g = sensors.read(sensor_kind, Sn.params, Sn.marks, p, Sn.coefficient[0], g, e_, r_, j)
+                sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
+                _set3(z_, j, _reading_pose(sensor_kind, r_, j))
+                x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, Sn.start, P, r_, j)
+                _set3(x_, j, x)
+                _set6(P_, j, P)
+                status_[j] = status | repaired
             law_s[j] = v_[j] = w_[j] = 0.0
             stopped_[j] = False
             streaming.begin(acc, j)
@@ -206,8 +284,11 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
                     i = base + j
                     _put(pose_h, i, k, _get3(p_, j))
                     _put(meas_h, i, k, _get3(z_, j))
-                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), P0 if k == 0 else _get6(P_, j))
+                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), P0 if k == 0 and not own_sensor else _get6(P_, j))
                     status_h[i, k] = status_[j]
+                    if own_sensor:
+                        for q in range(size):
+                            readings_h[i, k, q] = r_[q, j] if Sn.due[k] else math.nan
                     if faults_h.shape[0]:
                         faults_h[i, k] = flags_[j]
             if k == steps:
@@ -236,6 +317,15 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
                 _set3(lam_, j, lam)
                 _set3(held_, j, held)
                 flags_[j] = flags
+            if own_sensor:  # the sensor's sample of the new poses, where one is due
+                for j in range(lanes):
+                    if Sn.due[k + 1]:
+                        g = (sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3])
+                        g = sensors.read(sensor_kind, Sn.params, Sn.marks, _get3(p_, j), Sn.coefficient[k + 1], g, e_, r_, j)
+                        sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
+                        _set3(z_, j, _reading_pose(sensor_kind, r_, j))
+                    else:
+                        _set3(z_, j, (math.nan, math.nan, math.nan))
             if physical:
                 for j in range(m):
                     streaming.add_plant(acc, j, states)
@@ -247,7 +337,9 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
                     v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
                     if law_h.shape[0]:
                         law_h[base + j, k] = law_s[j]
-            if filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
+            if own_sensor:
+                _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_)
+            elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
             elif filter_kind == EKF:
                 _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
@@ -262,19 +354,19 @@ def _block(V, filter_kind, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, r
 _KERNELS = {}
 
 
-def _kernel(V, filter_kind):
-    """The compiled loop of one world variant and filter: ``_block`` with them as constants, compiled (or
-    loaded from the cache) on first use, so a process compiles only the loops it runs and the filter's
+def _kernel(V, filter_kind, sensor_kind=THESIS_SENSOR):
+    """The compiled loop of one world variant, filter and sensor: ``_block`` with them as constants, compiled
+    (or loaded from the cache) on first use, so a process compiles only the loops it runs and the filter's
     kernels it uses. It holds a loop over lanes for each law, chosen as a step starts (the laws are a few
     lines each; a kernel per law too would compile the whole loop four times over)."""
-    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]), int(filter_kind))
+    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]), int(filter_kind), int(sensor_kind))
     if key not in _KERNELS:
-        PLANT, TAILS, FAULTS, ARC, KICK, FILTER = key
+        PLANT, TAILS, FAULTS, ARC, KICK, FILTER, SENSOR = key
 
         @jit_variant
-        def runs(lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out):
+        def runs(lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out):
             prefer_wide_vectors()
-            _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, lanes, lo, hi, words, run_ids, L, W, ref, v_d, w_d, ramp, P0, hist, out)
+            _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, SENSOR, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out)
 
         _KERNELS[key] = runs
     return _KERNELS[key]
@@ -312,7 +404,7 @@ def _in_threads(n, work):
     pool.shutdown()
 
 
-def _histories(n, steps, record, law_state, faults, physical):
+def _histories(n, steps, record, law_state, faults, physical, readings=0):
     size, csize = (n, steps + 1) if record else (0, 0), (n, steps) if record else (0, 0)
     return (
         np.empty(size + (3,)),
@@ -325,6 +417,7 @@ def _histories(n, steps, record, law_state, faults, physical):
         np.empty(size, dtype=np.int8),
         np.empty(size if faults else (0, 0), dtype=np.int8),
         np.empty(csize + (len(signals.SIGNALS),) if physical else (0, 0, 0)),
+        np.empty(size + (readings,) if readings else (0, 0, 0)),
     )
 
 
@@ -346,8 +439,9 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     """Run the compiled loop; returns (histories or None, per-run metrics (len(streaming.NAMES), runs)).
 
     The histories are (pose, measurement, estimate, covariance, v, w, the law's state, status, injected
-    faults, the plant's signals (runs, steps, ``plants.signals.SIGNALS``)) as ``SimResult`` holds them
-    (the law's state is its v_s; the faults None when none are on; the signals empty for a plant without).
+    faults, the plant's signals (runs, steps, ``plants.signals.SIGNALS``), a sensor's own readings (runs,
+    steps + 1, parts * m)) as ``SimResult`` holds them (the law's state is its v_s; the faults None when
+    none are on; the signals empty for a plant without; the readings empty for the thesis's sensor).
     """
     n, steps, dt = run_ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
@@ -356,13 +450,16 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
              float(dt), bool(record))
     W = cycle.world(sc, plant)
     W = cycle.World(W.plant_kind, _slots(W.plant, PLANT_SLOTS), _slots(W.noise, cycle.NOISE_SIZE), W.faults, W.state_size, W.measurements)
-    hist = _histories(n, steps, record, "v_s" in controller.state_names, sc.faults.active, W.state_size > signals.FIRST)
+    Sn, sensor_kind = _sensor_loop(sc)
+    parts = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 0
+    hist = _histories(n, steps, record, "v_s" in controller.state_names, sc.faults.active, W.state_size > signals.FIRST, parts)
     out = streaming.new_table(n)
     args = (
         seed_words(seed),
         np.ascontiguousarray(run_ids, dtype=np.int64),
         L,
         W,
+        Sn,
         np.ascontiguousarray(ref.pose),
         np.ascontiguousarray(ref.v_d, dtype=float),
         np.ascontiguousarray(ref.w_d, dtype=float),
@@ -371,6 +468,20 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         hist,
         out,
     )
-    runs = _kernel(cycle.variant(W), est.kind)
+    runs = _kernel(cycle.variant(W), est.kind, sensor_kind)
     _in_threads(n, lambda lo, hi: runs(LANES, lo, hi, *args))
     return (hist if record else None), out
+
+
+def _sensor_loop(sc):
+    """(``SensorLoop``, its kind) of the scenario's sensor; THESIS_SENSOR (and a record of the same types,
+    unread) for the thesis's."""
+    s = sc.sensor
+    if s.is_thesis:
+        empty = np.zeros(1)
+        return SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0)), THESIS_SENSOR
+    due, coefficient = schedule(s, sc.steps, sc.dt)
+    x0 = np.add(sc.start, sc.disturbance.estimate_offset)
+    params = sensors.params(s, s.R_matrix(sc.noise.R), sc.disturbance.measurement_dof)
+    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient,
+                      (float(x0[0]), float(x0[1]), wrap_scalar(float(x0[2])))), s.kind.KIND

@@ -37,6 +37,7 @@ from ..control.compiled import law
 from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING
+from ..estimation.models import sensor_models
 from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half at the object level, beside command_objects)
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, run_state, standard_normal
@@ -249,12 +250,19 @@ def compiled_path(controller, filt, plant=None, reference=None, sensor=None):
     """True when every component has a ``Spec`` (the compiled cycle runs it), else the object path runs.
 
     The one predicate for ``simulate``, ``simulate_metrics`` and ``Tracker`` (which passes its
-    reference, whose kernel it needs, and no plant). The compiled cycle reads the thesis's sensor
-    (``SensorConfig.is_thesis``; None: that sensor); any other runs through the object path.
+    reference, whose kernel it needs, and no plant). ``sensor`` (a ``SensorConfig``; None: the thesis's)
+    must be one the compiled cycle reads, on time (``sensors.compiled``), and the filter's measurement
+    its h (``estimation.models.sensor_models``); a sensor with a delay runs through the object path.
     """
     if spec_of(controller) is None or spec_of(filt) is None:
         return False
-    if sensor is not None and not sensor.is_thesis:
+    model = getattr(filt, "model", None)
+    if sensor is None or sensor.type == "pose":
+        if model is not None and not model.is_unicycle_pose:
+            return False
+    elif model is None or model.h is not sensor.kind.h or model.m != sensor.kind.SIZE:
+        return False
+    if sensor is not None and sensor.delay > 0:
         return False
     if plant is not None and spec_of(plant) is None:
         return False
@@ -275,14 +283,14 @@ def command_objects(controller, limits, t, ref, x, state, u_prev, dt, elapsed):
 
 def sensor_filters(filt, sensor):
     """The filter once per part of the sensor's sample: the filter itself for the pose sensor (its own
-    model reads the pose), else copies of it on each part's measurement model (``SensorConfig.models``:
+    model reads the pose), else copies of it on each part's measurement model (``estimation.models.sensor_models``:
     the sensor's h with that part's parameters, a landmark's position)."""
     if sensor.type == "pose":
         return [filt]
     if not (dataclasses.is_dataclass(filt) and hasattr(filt, "model")):
         raise ValueError(f"the {sensor.type} sensor needs a filter with a measurement model (a dataclass with a model "
                          f"field, as the built-in filters): {filt.__class__.__name__} has none")
-    return [dataclasses.replace(filt, model=model) for model in sensor.models()]
+    return [dataclasses.replace(filt, model=model) for model in sensor_models(sensor)]
 
 
 def _fused(filters, belief, z):

@@ -84,9 +84,11 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     _check_start_covariance(sc, filt)
     readings = None
     if cycle.compiled_path(controller, filt, plant, sensor=sc.sensor):
-        *hist, recorded = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
+        *hist, recorded, own = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
         _check_covariances(filt, hist[7])
         signals = {name: np.ascontiguousarray(recorded[..., j]) for j, name in enumerate(plant.signals)}
+        if not sc.sensor.is_thesis:
+            readings = own.reshape(ids.size, steps + 1, len(sc.sensor.parts()), sc.sensor.kind.SIZE)
     else:
         hist, signals, readings = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
     _check_stopped(controller, ids, hist[7], dt)
