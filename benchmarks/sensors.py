@@ -1,14 +1,14 @@
 """Speed of the closed loop on each sensor kind, side by side in one run: robot-steps per second of
 ``simulate_metrics`` on the thesis's circle (bioinspired law, UKF, 1000 steps) read by the thesis's pose
 sensor, by a position sensor (10 Hz) and by a landmark sensor (5 landmarks, 5 Hz), each the median of
-repeats after a warm-up call (compile time left out).
+repeats after a warm-up call (compile time left out), all in the compiled loop.
 
     python benchmarks/sensors.py [--runs 2000] [--repeats 5]
 
-The thesis's sensor runs in the compiled loop (SIMD lanes); the others through the loop over steps, whose
-time is mostly Python's per step. To compare like with like, the pose sensor is also timed through the loop
-over steps (``sensor.rate`` set to every step's rate, which takes the sensors' own path and reads the same
-pose every step). The ratios are against the compiled pose sensor.
+The thesis's sensor takes the loop's branch-free step (predict and update in SIMD lanes); every other
+sensor the prediction in lanes and, at the steps it reads, each lane's readings one after the other. The
+pose read every step through that second path is timed too, for what the path itself costs. The ratios
+are against the thesis's sensor.
 """
 
 import argparse
@@ -19,8 +19,8 @@ import biotrack
 from timing import median_time  # benchmarks/timing.py
 
 CASES = {
-    "pose (compiled loop)": ("circle-noise", {}),
-    "pose (loop over steps)": ("circle-noise", {"sensor.rate": 100.0}),
+    "pose (the thesis's)": ("circle-noise", {}),
+    "pose, the sensors' path": ("circle-noise", {"sensor.rate": 100.0}),
     "position, 10 Hz": ("circle-position", {}),
     "landmarks, 5 at 5 Hz": ("circle-landmarks", {}),
 }
@@ -41,8 +41,8 @@ def main():
         sc = biotrack.load_scenario(name, overrides)
         seconds = median_time(lambda sc=sc: biotrack.simulate_metrics(sc, runs=args.runs), args.repeats)
         rates[label] = args.runs * sc.steps / seconds
-    base = rates["pose (compiled loop)"]
-    print(f"{'sensor':26s} {'robot-steps/s':>14s} {'of the compiled pose':>21s}")
+    base = rates["pose (the thesis's)"]
+    print(f"{'sensor':26s} {'robot-steps/s':>14s} {'of the thesis sensor':>21s}")
     for label, rate in rates.items():
         print(f"{label:26s} {rate:14.3g} {rate / base:20.4f}x")
 
