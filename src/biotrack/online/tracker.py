@@ -8,6 +8,13 @@ For components with a ``Spec`` (``sim.cycle.compiled_path``) a step is one call 
 cycle (``online.compiled.step``), the state held in a small array; other components go through their
 objects, in the same order (``cycle.estimate_objects``, then ``cycle.command_objects``).
 
+Readings that come at their own times, of any sensor (``biotrack.sensors``: a landmark reading, a GPS
+fix), take the asynchronous form instead: ``update(t, z, sensor=...)`` predicts to t with the last
+command and corrects with z, ``predict(t, u)`` advances the estimate with an input of one's own (the
+wheel odometry), ``command(t)`` gives the command from the estimate at t; ``step(t, z)`` is
+``update(t, z)`` then ``command(t)``. They run through the objects (a compiled tracker hands its state
+over to them at the first such call).
+
 The gate that refuses a wild reading must not refuse a robot that really went elsewhere (pushed,
 slipping, stalled): the ``reacquire_after``-th whole pose in a row that it refuses starts the filter
 afresh instead, as the first pose did, with a ``ReacquiredWarning`` (once) and ``reacquired`` /
@@ -30,6 +37,7 @@ from ..estimation.base import Filter
 from ..estimation.health import PARTIAL, REJECTED, REPAIRED, USED, StepStatus, check_bad_covariance
 from ..references import SPEED_MESSAGE, Reference
 from ..scenario import Scenario, load_scenario
+from ..sensors import SensorConfig
 from ..sim import cycle
 from . import compiled as online
 
@@ -151,8 +159,17 @@ class Tracker:
 
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
                  limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE,
-                 reacquire_after: "int | None" = REACQUIRE_AFTER):
+                 reacquire_after: "int | None" = REACQUIRE_AFTER, sensor: "SensorConfig | None" = None, start=None):
         _check_components(reference, controller, filter, limits, seed, gate_probability, reacquire_after)
+        if sensor is not None and not isinstance(sensor, SensorConfig):
+            raise TypeError(f"sensor must be a biotrack.sensors.SensorConfig (a scenario's sensor section) or None (the pose), got {sensor!r}")
+        self._sensor = SensorConfig() if sensor is None else sensor
+        self._start = None if start is None else _pose(start)
+        if self._start is not None and not np.all(np.isfinite(self._start)):
+            raise ValueError(f"start must be a finite pose (x, y, theta), got {start!r}")
+        if self._start is None and not self._sensor.reads_pose:
+            raise ValueError(f"the {self._sensor.type} sensor reads no pose to start the filter from: give the start pose (start=)")
+        self._sensor_filters = {}
         self._dt = check_time_step(dt)
         self._reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._seed = int(seed)
@@ -161,10 +178,12 @@ class Tracker:
         self._limits = limits if limits is not None else CommandLimits()
         self._filter = _gated(filter if filter is not None else NoFilter(), gate_probability)
         self._lock = threading.Lock()
-        if P0 is None:  # the filter starts from the first measurement, so from its covariance
+        if P0 is None and self._sensor.reads_pose:  # the filter starts from the first measurement, so from its covariance
             P0 = getattr(self._filter, "R", None)
+        if P0 is None and not self._sensor.reads_pose:
+            raise ValueError(f"P0 is required with the {self._sensor.type} sensor: the covariance of the start pose")
         self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
-        self._compiled = cycle.compiled_path(controller, self._filter, reference=reference)
+        self._compiled = self._sensor.reads_pose and cycle.compiled_path(controller, self._filter, reference=reference)
         if self._compiled:
             self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits, self._reacquire_after)
         self.reset()
@@ -174,11 +193,15 @@ class Tracker:
                       reacquire_after: "int | None" = REACQUIRE_AFTER) -> "Tracker":
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        if not sc.sensor.is_thesis:
-            raise ValueError(f"scenario {sc.name!r}: the Tracker's step(t, z) takes the thesis's sensor's pose (sensor.type 'pose', "
-                             f"on time); this one is {sc.sensor.type!r} (rate {sc.sensor.rate:g} Hz, delay {sc.sensor.delay:g} s)")
+        if sc.sensor.delay > 0:
+            raise ValueError(f"scenario {sc.name!r}: sensor.delay is the simulated sensor's; a tracker fuses each reading as it is "
+                             "given (update(t, z) with t the time it was taken, at most the time of the last call)")
+        start = None
+        if not sc.sensor.reads_pose:  # the filter starts at the start pose, as simulate's does
+            x0 = np.add(sc.start, sc.disturbance.estimate_offset)
+            start = (x0[0], x0[1], math.remainder(x0[2], 2 * math.pi))
         return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
-                   gate_probability, reacquire_after)
+                   gate_probability, reacquire_after, sensor=sc.sensor, start=start)
 
     dt = property(lambda self: self._dt, doc="The nominal control period (s).")
     seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
@@ -202,6 +225,7 @@ class Tracker:
             return
         self._belief = None  # the filter's FilterState
         self._t = None
+        self._t_command = None  # the time of the last command (the asynchronous calls)
         self._u = None
         self._state = self._controller.initial_state(1)
         self._status = None
@@ -272,6 +296,9 @@ class Tracker:
         step to the next.
         """
         if not self._compiled:
+            if not self._sensor.reads_pose:
+                raise ValueError(f"step(t, z) takes a pose; this tracker's {self._sensor.type} sensor reads none: "
+                                 "update(t, z) its readings, command(t) the command")
             with self._lock:  # one step at a time: threads sharing the tracker take turns
                 return self._step_objects(t, z)
         kind = type(z)  # the compiled step is one kernel call holding the GIL: atomic among threads
@@ -354,7 +381,7 @@ class Tracker:
                 refused = 0
             self._belief, self._status = belief, StepStatus(status)
         elapsed = self.dt if self._t is None else t - self._t
-        self._t = t
+        self._t = self._t_command = t
         self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
         if not self._stopped:
             previous = np.zeros((1, 2)) if self._u is None else self._u
@@ -373,3 +400,117 @@ class Tracker:
         self._state = state
         self._u = np.array([[v[0], w[0]]])
         return float(v[0]), float(w[0])
+
+    # ---- readings at their own times -----------------------------------------------------------------
+
+    def _to_objects(self):
+        """Hand a compiled tracker's state to the objects (the asynchronous calls run through them)."""
+        if not self._compiled:
+            return
+        s = self._s
+        self._compiled = False
+        self.reset()
+        if s[online.STARTED]:
+            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
+            P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+            self._belief = self._filter.start(s[None, online.X : online.X + 3], P[None], seed=self.seed, runs=[0])
+        if s[online.TIMED]:
+            self._t, self._t_command = float(s[online.TIME]), float(s[online.TIME])
+            self._u = s[None, online.COMMAND : online.COMMAND + 2].copy()
+        if self._controller.state_size:
+            self._state = np.array([[s[online.LAW_STATE]]])
+        self._status = None if s[online.STATUS] < 0 else StepStatus(int(s[online.STATUS]))
+        self._stopped, self._refused = bool(s[online.STOPPED]), int(s[online.REFUSED])
+        self._reacquired, self._reacquisitions = int(s[online.REACQUIRED]), int(s[online.REACQUISITIONS])
+
+    def _advance(self, t, u=None):
+        """The belief predicted from the time of the last call to t with u (runs, 2; default the last command)."""
+        t = _time(t)
+        if self._t is not None:
+            dt = t - self._t
+            if dt < 0:
+                raise ValueError(f"t must not go back: {t!r} s after {self._t!r} s")
+            if dt > 0 and self._belief is not None:
+                check_time_step(dt)
+                u = (np.zeros((1, 2)) if self._u is None else self._u) if u is None else u
+                self._belief = _over(self._filter, dt / self.dt).predict_state(self._belief, u, dt)
+        elif self._start is not None and self._belief is None:  # the first call: the filter starts at the start pose
+            self._belief = self._filter.start(self._start[None], self._P0[None], seed=self.seed, runs=[0])
+        self._t = t
+        return t
+
+    def predict(self, t: float, u=None):
+        """Advance the estimate to time t (s) with the input u = (v, w) over the time since the last call
+        (the wheel odometry, say; default: the last command sent). Returns the estimate."""
+        with self._lock:
+            self._to_objects()
+            if u is not None:
+                u = np.asarray(u, dtype=float).reshape(-1)
+                if u.shape != (2,) or not np.all(np.isfinite(u)):
+                    raise ValueError(f"u must be an input (v, w) of two finite numbers, got {u!r}")
+                u = u[None]
+            self._advance(t, u)
+            return self.estimate
+
+    def update(self, t: float, z, sensor: "SensorConfig | None" = None):
+        """Correct the estimate with the reading z that ``sensor`` (a ``SensorConfig``; default the
+        tracker's own) took at time t (s): first predicted to t with the last command, then corrected,
+        part by part (a landmark sensor's z is (landmarks, 2), NaN where a landmark was not seen). The
+        filter takes the sensor's h and the covariance of its reading (its ``R``; ``noise.R``, which the
+        pose sensor does not carry, is the filter's). Returns the ``StepStatus`` of the correction; a pose
+        starts the filter, as ``step`` does, when nothing has yet."""
+        sensor = self._sensor if sensor is None else sensor
+        if not isinstance(sensor, SensorConfig):
+            raise TypeError(f"sensor must be a biotrack.sensors.SensorConfig, got {sensor!r}")
+        with self._lock:
+            self._to_objects()
+            shape = (len(sensor.parts()), sensor.kind.SIZE)
+            try:
+                z = np.array(z, dtype=float).reshape(shape)
+            except (TypeError, ValueError):
+                raise ValueError(f"z must be a reading of the {sensor.type} sensor, {shape[0]} x {shape[1]} numbers, got {z!r}") from None
+            self._advance(t)
+            if self._belief is None:
+                if not (sensor.reads_pose and np.all(np.isfinite(z))):  # nothing to start from yet
+                    self._status = StepStatus.MISSING
+                    return self._status
+                self._belief = self._filter.start(z, self._P0[None], seed=self.seed, runs=[0])
+                self._status = StepStatus.USED
+                return self._status
+            belief = cycle.fuse(self._filters_of(sensor), self._belief, z[None])
+            self._belief, self._status = belief, StepStatus(int(belief.status[0]))
+            return self._status
+
+    def _filters_of(self, sensor):
+        """The tracker's filter on each part of the sensor's sample (``cycle.sensor_filters``), made once per sensor."""
+        key = id(sensor)
+        if key not in self._sensor_filters:
+            R = None if sensor.type == "pose" else sensor.R_matrix(None)
+            self._sensor_filters[key] = (sensor, cycle.sensor_filters(self._filter, sensor, R))
+        return self._sensor_filters[key][1]
+
+    def command(self, t: float) -> "tuple[float, float]":
+        """The command (v, w) at time t (s) from the estimate predicted to t, held to the limits against
+        the last command over the time since it; (0, 0) until the filter has started, and a stop, as in
+        ``step``, should the estimate or the command not be finite or be absurd."""
+        with self._lock:
+            self._to_objects()
+            t = self._advance(t)
+            if self._belief is None:
+                return 0.0, 0.0
+            elapsed = self.dt if self._t_command is None else t - self._t_command
+            self._t_command = t
+            self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
+            if not self._stopped:
+                previous = np.zeros((1, 2)) if self._u is None else self._u
+                ref = self._reference.sample(np.array([t]))
+                v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt,
+                                                    elapsed if elapsed > 0 else self.dt)
+                self._stopped = not (sane_command(float(v[0]), float(w[0])) and np.all(np.isfinite(state)))
+            if self._stopped:  # as ``step``: the filter starts afresh from the next pose (a sensor that reads none: after ``reset``)
+                self._belief = None
+                self._u = np.zeros((1, 2))
+                return 0.0, 0.0
+            self._state = state
+            self._u = np.array([[v[0], w[0]]])
+            return float(v[0]), float(w[0])

@@ -281,19 +281,21 @@ def command_objects(controller, limits, t, ref, x, state, u_prev, dt, elapsed):
     return np.asarray(v, dtype=float), np.asarray(w, dtype=float), state
 
 
-def sensor_filters(filt, sensor):
+def sensor_filters(filt, sensor, R=None):
     """The filter once per part of the sensor's sample: the filter itself for the pose sensor (its own
     model reads the pose), else copies of it on each part's measurement model (``estimation.models.sensor_models``:
-    the sensor's h with that part's parameters, a landmark's position)."""
-    if sensor.type == "pose":
+    the sensor's h with that part's parameters, a landmark's position), with the covariance R of one
+    reading where given (else the filter's own)."""
+    if sensor.type == "pose" and R is None:
         return [filt]
     if not (dataclasses.is_dataclass(filt) and hasattr(filt, "model")):
         raise ValueError(f"the {sensor.type} sensor needs a filter with a measurement model (a dataclass with a model "
                          f"field, as the built-in filters): {filt.__class__.__name__} has none")
-    return [dataclasses.replace(filt, model=model) for model in sensor_models(sensor)]
+    keys = {} if R is None else {"R": R}
+    return [dataclasses.replace(filt, model=model, **keys) for model in sensor_models(sensor)]
 
 
-def _fused(filters, belief, z):
+def fuse(filters, belief, z):
     """Correct ``belief`` with the sample z (runs, parts, m), one part after the other, each by its
     filter; the status of the sample: what was done with each part (MISSING only when every part was)."""
     done, missing = np.zeros(belief.runs, dtype=np.int8), np.ones(belief.runs, dtype=bool)
@@ -342,7 +344,7 @@ class SensorFusion:
             lagged = self.lagged if j == 0 else self._predict(self.lagged, j - 1)
             status = lagged.status if j > 0 else np.zeros_like(status)
             if np.all(np.isfinite(lagged.x)) and np.all(np.isfinite(lagged.P)):  # else left as it is: the caller stops the robot
-                lagged = _fused(self.filters, lagged, self.samples.pop(j))
+                lagged = fuse(self.filters, lagged, self.samples.pop(j))
             status = status | lagged.status
             self.lagged, self.fused = lagged, j
         belief = self.lagged

@@ -1,0 +1,76 @@
+"""The Tracker's asynchronous form: ``update(t, z, sensor=...)``, ``predict(t, u)`` and ``command(t)``,
+for readings at their own times and of any sensor, against ``step`` and against the batch loop."""
+
+import numpy as np
+import pytest
+
+import biotrack
+from biotrack.sensors import SensorConfig
+
+
+def _drive(tracker, result, run, steps):
+    commands, estimates = [], []
+    for k in range(steps):
+        t = result.time[k]
+        tracker.update(t, result.readings[run, k] if result.readings is not None else result.measurement[run, k])
+        commands.append(tracker.command(t))
+        estimates.append(tracker.estimate)
+    return np.array(commands), np.array(estimates)
+
+
+@pytest.mark.parametrize("name", ["circle-landmarks", "line-position", "line-landmarks"])
+def test_fed_the_readings_of_a_run_the_tracker_gives_its_commands_and_estimates(name):
+    r = biotrack.simulate(name, runs=[2])
+    tracker = biotrack.Tracker.from_scenario(name, gate_probability=None)
+    u, x = _drive(tracker, r, 0, r.steps)
+    np.testing.assert_allclose(u[:, 0], r.v[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(u[:, 1], r.w[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(x, r.estimate[0, : r.steps], rtol=0, atol=1e-9)
+
+
+def test_step_is_update_then_command_and_a_compiled_tracker_hands_its_state_over():
+    r = biotrack.simulate("line-noise", runs=[1])
+    stepped = biotrack.Tracker.from_scenario("line-noise")
+    halves = biotrack.Tracker.from_scenario("line-noise")
+    assert stepped.compiled and halves.compiled
+    for k in range(300):
+        t, z = r.time[k], r.measurement[0, k]
+        a = stepped.step(t, z)
+        if k < 100:
+            b = halves.step(t, z)  # compiled, then handed to the objects at the first update
+        else:
+            halves.update(t, z)
+            b = halves.command(t)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(halves.estimate, stepped.estimate, rtol=0, atol=1e-12)
+    assert not halves.compiled and stepped.compiled
+
+
+def test_several_sensors_on_one_tracker_and_a_prediction_from_odometry():
+    gps = SensorConfig(type="position", R=1e-4)
+    tracker = biotrack.Tracker.from_scenario("circle-landmarks", gate_probability=None)
+    tracker.update(0.0, np.full((5, 2), np.nan))
+    assert tracker.status == biotrack.StepStatus.MISSING
+    start = tracker.estimate
+    before = tracker.predict(0.5, u=(1.0, 0.0))
+    np.testing.assert_allclose(before, start + [0.5 * np.cos(start[2]), 0.5 * np.sin(start[2]), 0.0], atol=2e-4)  # the UKF's mean: 0.5 E[cos]
+    P = tracker.covariance
+    assert tracker.update(0.5, before[:2] + [0.02, 0.0], sensor=gps) == biotrack.StepStatus.USED
+    assert 0 < tracker.estimate[0] - before[0] < 0.02 and np.trace(tracker.covariance[:2, :2]) < np.trace(P[:2, :2])
+
+
+def test_the_asynchronous_calls_refuse_what_they_cannot_take_naming_it():
+    tracker = biotrack.Tracker.from_scenario("circle-landmarks")
+    with pytest.raises(ValueError, match="step.t, z. takes a pose; this tracker's landmarks sensor reads none"):
+        tracker.step(0.0, [0.0, -0.8, 0.0])
+    with pytest.raises(ValueError, match="z must be a reading of the landmarks sensor, 5 x 2 numbers"):
+        tracker.update(0.0, [1.0, 2.0])
+    tracker.update(0.1, np.full((5, 2), np.nan))
+    with pytest.raises(ValueError, match="t must not go back"):
+        tracker.update(0.05, np.full((5, 2), np.nan))
+    with pytest.raises(ValueError, match="u must be an input .v, w."):
+        tracker.predict(0.2, u=(1.0, np.nan))
+    with pytest.raises(ValueError, match="sensor.delay is the simulated sensor's"):
+        biotrack.Tracker.from_scenario(biotrack.load_scenario("circle-landmarks", {"sensor.delay": 0.1}))
+    with pytest.raises(ValueError, match="give the start pose"):
+        biotrack.Tracker(biotrack.load_scenario("circle-landmarks").reference, biotrack.control.Bioinspired(), sensor=SensorConfig(type="position", R=1e-4))
