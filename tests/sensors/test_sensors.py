@@ -210,9 +210,10 @@ def test_a_late_reading_is_fused_at_its_own_time():
 
 
 @pytest.mark.parametrize("name", ["circle-landmarks", "line-position"])
-def test_the_tracker_refuses_a_sensor_it_does_not_read_naming_it(name):
-    with pytest.raises(ValueError, match="the Tracker's step.t, z. takes the thesis's sensor's pose"):
-        biotrack.Tracker.from_scenario(name)
+def test_a_trackers_step_takes_a_pose_and_says_what_takes_another_reading(name):
+    tracker = biotrack.Tracker.from_scenario(name)
+    with pytest.raises(ValueError, match="step.t, z. takes a pose; this tracker's .* sensor reads none: update.t, z. its readings"):
+        tracker.step(0.0, [0.0, 0.0, 0.0])
 
 
 def _object_twin(component):
