@@ -5,8 +5,13 @@ cycle (``biotrack.sim.cycle``) has its kernels, None otherwise (a component of t
 subclass, whose methods may differ). The vector's layout belongs to the component's own module (named
 slots there), so the compiled code reads no other module's attributes and dispatches on ``kind``
 alone; a new gain touches its law's file and its config, nothing else.
+
+The compiled dispatches take a kind as it comes (a check at every step would cost the loop its speed),
+so a kind is checked once, where a compiled loop is entered (``check_kind``, called by
+``sim.kinds.check_kinds``): a kind that no dispatch knows raises there, and never reaches one.
 """
 
+import numbers
 from typing import NamedTuple
 
 import numpy as np
@@ -28,3 +33,13 @@ def spec(kind, *values):
 def spec_of(component):
     """The component's ``Spec``, or None when it has none (the object path runs it)."""
     return getattr(component, "spec", None)
+
+
+def check_kind(family, kind, kinds):
+    """``kind`` as an int when it is one of ``kinds`` ({name: code}) of the ``family`` ("law", "filter",
+    "plant", "sensor"); else a ValueError naming the family, the kind given and the kinds there are."""
+    known = isinstance(kind, numbers.Integral) and not isinstance(kind, bool) and int(kind) in kinds.values()
+    if not known:
+        there = ", ".join(f"{code} ({name})" for name, code in sorted(kinds.items(), key=lambda item: item[1]))
+        raise ValueError(f"the compiled cycle has no {family} of kind {kind!r}: its {family} kinds are {there}")
+    return int(kind)

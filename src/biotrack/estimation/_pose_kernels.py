@@ -42,6 +42,9 @@ from .health import MISSING, PARTIAL, REJECTED, REPAIRED, USED, repair_covarianc
 NO_FILTER, UKF, EKF = 0, 1, 2
 """The kinds of filter ``predict``, ``update`` and ``fast_step`` run. Their code is inlined into each
 caller (``jit_piece``): a caller that passes the kind as a constant compiles that filter's kernels alone."""
+KINDS = {"none": NO_FILTER, "ukf": UKF, "ekf": EKF}
+"""The filter kinds by name. The kernels take the kind as it comes: a kind not here is refused once, where
+a compiled loop is entered (``sim.kinds.check_kinds``), so each dispatch's last branch is its last kind."""
 NO_WEIGHTS = ((0.0,) * 7, (0.0,) * 7, 1.0)
 """(Wm, Wc, scale) where no sigma points are drawn (the EKF, no filter)."""
 
@@ -415,6 +418,7 @@ def predict(kind, p, x, P, v, w, dt, q_scale=1.0):
         return pose_ukf_predict(x, P, v, w, dt, _times(_six(p, Q6), q_scale), _seven(p, WM), _seven(p, WC), p[SCALE])
     if kind == EKF:
         return pose_ekf_predict(x, P, v, w, dt, _times(_six(p, Q6), q_scale))
+    # the last of KINDS, NO_FILTER (no other kind gets here: ``sim.kinds.check_kinds``): nothing to predict
     return x, P, 0
 
 
@@ -434,6 +438,7 @@ def update(kind, p, x, P, z):
         return pose_ukf_update(x, P, z, _six(p, R6), _seven(p, WM), _seven(p, WC), p[SCALE], _gates(p))
     if kind == EKF:
         return pose_kalman_update(x, P, z, _six(p, R6), _gates(p))
+    # the last of KINDS, NO_FILTER (no other kind gets here: ``sim.kinds.check_kinds``): the measurement where it is finite
     m, count = _finite(z)
     x = (vmath.select(m[0], z[0], x[0]), vmath.select(m[1], z[1], x[1]), vmath.select(m[2], z[2], x[2]))
     return x, P, USED if count == 3 else (PARTIAL if count > 0 else MISSING)
@@ -452,7 +457,7 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     if kind == UKF:
         x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE], True)
         shortcut = small_spread(P, p[SCALE]) & (p[SCALE] * P1[5] < SHORTCUT_SPREAD * SHORTCUT_SPREAD)
-    else:
+    else:  # the last of KINDS, EKF (no other kind gets here: ``sim.kinds.check_kinds``)
         x1, P1 = _ekf_moved(x, P, v, w, dt, _six(p, Q6))
         shortcut = True
     y, S, C = _kalman_innovation(x1, P1, z, _six(p, R6))
@@ -578,7 +583,7 @@ def update_reading(kind, sensor_kind, p, x, P, z, mark):
     R = (p[R6], p[R6 + 1], p[R6 + 3])
     if kind == UKF:
         y, S, C = _ukf_innovation2(sensor_kind, x, P, z, R, _seven(p, WM), _seven(p, WC), p[SCALE], mark)
-    else:
+    else:  # EKF: a sensor of its own runs compiled with a filter with a model alone, UKF or EKF (``sim.cycle.compiled_path``)
         y, S, C = _ekf_innovation2(sensor_kind, x, P, z, R, mark)
     return _correct2(x, P, y, S, C, p[GATES + 2])
 

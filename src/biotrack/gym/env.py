@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 from ..estimation import _pose_kernels as pose
 from ..noise.pcg64 import seed_words
 from ..scenario import Scenario, load_scenario
-from ..sim import batch, cycle
+from ..sim import batch, cycle, kinds
 from . import compiled
 
 ACTIONS = ("residual", "direct")
@@ -89,8 +89,10 @@ class _Robots:
         self.scenario, self.action, self.n = sc, action, n
         self.ref, self.v_d, self.w_d = np.ascontiguousarray(ref.pose), np.ascontiguousarray(ref.v_d, dtype=float), np.ascontiguousarray(ref.w_d, dtype=float)
         law, est = controller.spec, filt.spec
+        kinds.check_kinds(law=law.kind, filter=est.kind)  # the plant's as the world is built below
         self.L = batch.Loop(law.kind, law.params, est.kind, est.params, np.ascontiguousarray(sc.limits.bounds, dtype=float), float(sc.dt), False)
         self.W = cycle.world(sc)
+        kinds.check_kinds(plant=self.W.plant_kind)
         high = np.array([max_error, max_error, math.pi, v_max, w_max, v_max, w_max])
         scale = np.array(scale_residual if action == "residual" else [v_max, w_max])
         self.T = compiled.Task(action == "residual", scale, high, np.array(weights), max_error, float(controller.soft_start_tau))

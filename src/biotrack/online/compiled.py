@@ -26,7 +26,7 @@ from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from ..references import reference_at
-from ..sim import cycle
+from ..sim import cycle, kinds
 
 # ---- the state array: what a tracker carries from one step to the next ----------------------------
 X = 0  # the estimate (3)
@@ -60,6 +60,7 @@ def constants(reference, controller, filt, P0, dt, limits, reacquire_after=None)
     """The constants array of a tracker with these components (``cycle.compiled_path`` must hold);
     ``reacquire_after`` refused poses in a row restart the filter from the next whole one (None: never)."""
     law, est = controller.spec, filt.spec
+    kinds.check_kinds(law=law.kind, filter=est.kind)
     path_kind, path = reference.kernel_params
     parts = [law.params, est.params, np.asarray(path, dtype=float), np.asarray(limits.bounds, dtype=float), np.asarray(pose.sym6(P0))]
     offsets = np.cumsum([HEADER_SIZE] + [part.size for part in parts[:-1]])

@@ -12,6 +12,9 @@ from . import dynamic, kinematic, limited
 
 LIMITED, DYNAMIC = limited.KIND, dynamic.KIND
 """The kinds as constants of this module (numba takes another module's attribute as a value, not a constant)."""
+KINDS = {"kinematic": kinematic.KIND, "limited": LIMITED, "dynamic": DYNAMIC}
+"""The plant kinds ``start`` and ``step`` run, by name: any other is refused where a compiled loop or the
+compiled world is entered (``sim.kinds.check_kinds``), so it never reaches them."""
 
 
 @jit_piece
@@ -22,6 +25,7 @@ def start(kind, p, states, j, pose):
         limited.start(p, states[:, j])
     elif kind == DYNAMIC:
         dynamic.start(p, states[:, j])
+    # else kinematic.KIND, the last of KINDS (no other gets here: ``sim.kinds.check_kinds``), whose state is the pose alone
     return pose
 
 
@@ -33,6 +37,7 @@ def step(kind, motion, p, states, j, k, v, w, dt):
         return limited.step(p, states[:, j], k, v, w, dt)
     if kind == DYNAMIC:
         return dynamic.step(p, states[:, j], k, v, w, dt)
+    # the last of KINDS, kinematic.KIND: no other kind gets here (refused on the way in: ``sim.kinds.check_kinds``)
     pose = kinematic.kinematic_step(p, motion, (states[0, j], states[1, j], states[2, j]), k, v, w, dt)
     states[0, j], states[1, j], states[2, j] = pose
     return pose

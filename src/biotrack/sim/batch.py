@@ -29,7 +29,7 @@ from ..plants import signals
 from ..sensors import compiled as sensors
 from ..sensors.base import STREAM as SENSOR_STREAM
 from ..sensors.base import schedule
-from . import cycle, streaming
+from . import cycle, kinds, streaming
 
 
 class Loop(NamedTuple):
@@ -45,7 +45,7 @@ class Loop(NamedTuple):
     record: bool
 
 
-THESIS_SENSOR = -1
+THESIS_SENSOR = kinds.THESIS_SENSOR
 """The sensor kind of a batch read by the thesis's sensor: the world's own pose reading (``cycle.sense``)."""
 POSE_SENSOR, POSITION_SENSOR, LANDMARK_SENSOR = sensors.POSE, sensors.POSITION, sensors.LANDMARKS
 
@@ -153,7 +153,7 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
                 x, P, status = _estimate_ukf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
             elif filter_kind == EKF:
                 x, P, status = _estimate_ekf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
-            else:
+            else:  # NO_FILTER, the last filter kind (no other gets here: ``run_batch`` checks the kinds)
                 x, P, status = _estimate_none(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
             _set3(x_, j, x)
             _set6(P_, j, P)
@@ -167,6 +167,7 @@ def _reading_pose(sensor_kind, r_, j):
         return r_[0, j], r_[1, j], r_[2, j]
     if sensor_kind == POSITION_SENSOR:
         return r_[0, j], r_[1, j], math.nan
+    # LANDMARK_SENSOR, the last sensor kind with readings of its own (no other gets here: ``run_batch`` checks the kinds)
     return math.nan, math.nan, math.nan
 
 
@@ -176,7 +177,7 @@ def _fuse(filter_kind, sensor_kind, S, marks, p, x, P, r_, j):
     ``cycle.SensorFusion``); (x, P, status), MISSING only where every part was."""
     if sensor_kind == POSE_SENSOR:
         return pose.update(filter_kind, p, x, P, (r_[0, j], r_[1, j], r_[2, j]))
-    done, missing = 0, True
+    done, missing = 0, True  # POSITION_SENSOR or LANDMARK_SENSOR (no other gets here: ``run_batch`` checks the kinds)
     for i in range(int(S[sensors.PARTS])):
         x, P, status = pose.update_reading(filter_kind, sensor_kind, p, x, P, (r_[2 * i, j], r_[2 * i + 1, j]), (marks[i, 0], marks[i, 1]))
         done |= status & ~MISSING
@@ -303,7 +304,7 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
                 _commands(BACKSTEPPING, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
             elif L.law_kind == SLIDING_MODE:
                 _commands(SLIDING_MODE, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
-            else:
+            else:  # the last law kind (no other gets here: ``run_batch`` checks the kinds)
                 _commands(FEEDBACK_LINEARIZATION, lanes, L, command, x_, law_s, v_, w_, stopped_, acc)
             for j in range(lanes):  # the world's half
                 v, w = v_[j], w_[j]
@@ -343,7 +344,7 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
             elif filter_kind == EKF:
                 _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
-            else:
+            else:  # the last filter kind (no other gets here: ``run_batch`` checks the kinds)
                 _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
             extra_[:] = 0
         for j in range(m):
@@ -442,6 +443,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     faults, the plant's signals (runs, steps, ``plants.signals.SIGNALS``), a sensor's own readings (runs,
     steps + 1, parts * m)) as ``SimResult`` holds them (the law's state is its v_s; the faults None when
     none are on; the signals empty for a plant without; the readings empty for the thesis's sensor).
+    A component whose kind the compiled loop does not know is a ValueError (``kinds.check_kinds``).
     """
     n, steps, dt = run_ids.size, sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
@@ -451,6 +453,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     W = cycle.world(sc, plant)
     W = cycle.World(W.plant_kind, _slots(W.plant, PLANT_SLOTS), _slots(W.noise, cycle.NOISE_SIZE), W.faults, W.state_size, W.measurements)
     Sn, sensor_kind = _sensor_loop(sc)
+    kinds.check_kinds(law=law.kind, filter=est.kind, plant=W.plant_kind, sensor=sensor_kind)  # once: the loop's dispatches take them as they are
     parts = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 0
     hist = _histories(n, steps, record, "v_s" in controller.state_names, sc.faults.active, W.state_size > signals.FIRST, parts)
     out = streaming.new_table(n)

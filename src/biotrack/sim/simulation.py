@@ -34,7 +34,7 @@ from ..progress import progress_bar
 from ..scenario import Scenario, load_scenario
 from ..sensors import Readings
 from ..specs import spec_of
-from . import batch, cycle, streaming
+from . import batch, cycle, kinds, streaming
 
 if TYPE_CHECKING:
     from ..control import Controller
@@ -84,7 +84,7 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     _check_start_covariance(sc, filt)
     readings = None
     if cycle.compiled_path(controller, filt, plant, sensor=sc.sensor):
-        *hist, recorded, own = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True)[0]
+        *hist, recorded, own = batch.run_batch(sc, controller, filt, ids, int(seed), ref, record=True, plant=plant)[0]
         _check_covariances(filt, hist[7])
         signals = {name: np.ascontiguousarray(recorded[..., j]) for j, name in enumerate(plant.signals)}
         if not sc.sensor.is_thesis:
@@ -118,6 +118,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
     states, gens, held = np.empty((W.state_size, n)), np.empty((n, 6, 4), dtype=np.uint64), np.empty((n, 3))
     signals = {name: np.empty((n, steps)) for name in plant.signals}
     if compiled_plant:
+        kinds.check_kinds(plant=W.plant_kind)  # the compiled world's dispatch takes it as it is
         pose[:, 0], meas[:, 0], x0, lam = cycle.world_starts(W, words, run_ids, states, gens, held)
     else:
         states = plant.start(0.0, cycle.start_poses(W, words, run_ids), seed, ids)
