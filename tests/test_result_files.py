@@ -38,6 +38,22 @@ def test_a_saved_result_loads_back_equal(tmp_path, result):
     for name, values in _arrays(result).items():
         assert np.array_equal(getattr(back, name), values, equal_nan=True), name
     assert back.scenario == result.scenario and back.seed == result.seed
+    assert back.components == result.components and set(back.components) == {"controller", "filter", "plant"}
+    assert back.filter is None and result.filter is not None  # the filter object stays in memory: never saved
+
+
+def test_a_loaded_result_replays_the_scenarios_filter_and_refuses_one_given_in_its_place(tmp_path, result):
+    result.save(tmp_path / "own.npz")
+    back = biotrack.SimResult.load(tmp_path / "own.npz")
+    assert back.consistency().nis.pooled == result.consistency().nis.pooled  # the scenario's filter, built anew, is the one that ran
+    ekf = biotrack.load_scenario("line-noise", {"filter.type": "ekf"}).build_filter()
+    given = biotrack.simulate("line-noise", runs=2, seed=3, filter=ekf)
+    given.save(tmp_path / "given.npz")
+    back = biotrack.SimResult.load(tmp_path / "given.npz")
+    assert back.components["filter"] == {"class": "ExtendedKalmanFilter", "source": "given"}
+    with pytest.raises(ValueError, match="filtered by the ExtendedKalmanFilter given to simulate in place of the scenario's ukf filter.*"
+                                         "cannot replay its innovations"):
+        back.consistency()
 
 
 def _malformed(tmp_path, result):
@@ -60,6 +76,9 @@ def _malformed(tmp_path, result):
     yield "string array", lambda p: _write(p, meta, **{**a, "w": a["w"].astype(str)})
     yield "objects (pickle)", lambda p: np.savez(p, _meta=np.array(json.dumps(meta)), **{**a, "v": a["v"].astype(object)})
     yield "NaN pose", lambda p: _write(p, meta, **{**a, "true_pose": np.full_like(a["true_pose"], np.nan)})
+    yield "components not a table", lambda p: _write(p, {**meta, "components": [1]}, **a)
+    yield "components of no role", lambda p: _write(p, {**meta, "components": {"wheel": {"class": "W", "source": "given"}}}, **a)
+    yield "components of no source", lambda p: _write(p, {**meta, "components": {"filter": {"class": "UKF", "source": "elsewhere"}}}, **a)
     yield "steps unlike the scenario", lambda p: _write(p, {**meta, "scenario": {**meta["scenario"], "T": 5.0}}, **a)
     deep = "[" * 100_000 + "]" * 100_000
     yield "deep json", lambda p: _write(p, deep, **a)

@@ -1,6 +1,7 @@
 """Consistency: with matched Q and R the filters' NEES and NIS over 100 Monte Carlo runs sit in their chi-square
 intervals (fixed seeds); a mismatched filter does not; the innovation is the one the update used."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -130,6 +131,31 @@ def test_the_cli_json_has_a_consistency_section():
 def test_consistency_needs_a_filter():
     with pytest.raises(ValueError, match="consistency needs a filter"):
         biotrack.simulate("line-4").consistency()
+
+
+def test_the_consistency_is_that_of_the_filter_that_ran():
+    """The scenario's UKF replaced by an EKF given to simulate: the NIS is the EKF's, as the scenario with
+    filter.type ekf gives it, not the scenario's UKF replayed over the EKF's estimates."""
+    sc = biotrack.load_scenario("circle-noise", {"T": 2.0})
+    as_ekf = biotrack.load_scenario("circle-noise", {"T": 2.0, "filter.type": "ekf"})
+    given = biotrack.simulate(sc, runs=20, seed=5, filter=as_ekf.build_filter())
+    own = biotrack.simulate(as_ekf, runs=20, seed=5)
+    assert given.components == {"controller": {"class": "Bioinspired", "source": "scenario"},
+                                "filter": {"class": "ExtendedKalmanFilter", "source": "given"},
+                                "plant": {"class": "KinematicPlant", "source": "scenario"}}
+    assert own.components["filter"] == {"class": "ExtendedKalmanFilter", "source": "scenario"}
+    assert np.array_equal(given.estimate, own.estimate) and np.array_equal(given.covariance, own.covariance)
+    c, c_own = given.consistency(), own.consistency()
+    assert np.array_equal(c.nis.mean, c_own.nis.mean) and c.nis.pooled == c_own.nis.pooled and c.nees.pooled == c_own.nees.pooled
+    replayed_ukf = dataclasses.replace(given, filter=sc.build_filter()).consistency()  # what consistency() did before it kept the filter
+    assert replayed_ukf.nis.pooled != c.nis.pooled
+
+
+def test_a_given_filter_without_a_filter_or_state_to_replay_is_named():
+    sc = biotrack.load_scenario("line-noise", {"T": 0.5})
+    none = biotrack.load_scenario("line-noise", {"T": 0.5, "filter.type": "none"}).build_filter()
+    with pytest.raises(ValueError, match="consistency needs a filter \\(the filter given to simulate is NoFilter\\)"):
+        biotrack.simulate(sc, filter=none).consistency()
 
 
 def test_the_chi_square_quantiles_are_scipy_stats_own():

@@ -155,22 +155,41 @@ _REPLAY_ROWS = 1 << 16
 """Robot-steps whose prior is replayed in one call of the filter (bounds the memory of the replay)."""
 
 
+def _filter_that_ran(result, sc):
+    """The filter ``result``'s runs were filtered by, and how to name it: the object itself where the result
+    keeps it (``SimResult.filter``), else the scenario's, built anew, where that is the one that ran. A
+    filter given to ``simulate`` in place of the scenario's is not saved with a result, so a result read
+    from a file cannot replay it: a ValueError says so, rather than replaying another filter."""
+    if result.filter is not None:
+        return result.filter, f"the {result.filter.__class__.__name__} that ran"
+    ran = result.components.get("filter", {"source": "scenario"})  # a result that does not say: the scenario's (as every one before the record)
+    if ran["source"] != "scenario":
+        raise ValueError(f"scenario {result.name!r}: its runs were filtered by the {ran['class']} given to simulate in place of the scenario's "
+                         f"{sc.filter.type} filter, and a result read from a file keeps that filter's name, not the filter: consistency "
+                         "cannot replay its innovations (call consistency() on the result simulate returned)")
+    return sc.build_filter(), f"the {sc.filter.type} filter"
+
+
 def consistency(result, probability=0.95):
-    """NEES and NIS of ``result``'s filter against the ``probability`` chi-square intervals.
+    """NEES and NIS of the filter that ran for ``result`` (``_filter_that_ran``) against the ``probability``
+    chi-square intervals.
 
     Needs a filter (EKF or UKF): without one there is no covariance to test.
     """
+    from ..estimation.base import NoFilter
     from ..scenario import Scenario
 
     if not 0 < probability < 1:
         raise ValueError(f"probability must be in (0, 1), got {probability!r}")
     sc = Scenario.from_dict(result.scenario, source=repr(result.name))
-    if sc.filter.type == "none":
-        raise ValueError(f"scenario {result.name!r}: consistency needs a filter (filter.type is 'none')")
-    filt = sc.build_filter()
-    if not filt.replayable:
+    filt, which = _filter_that_ran(result, sc)
+    if isinstance(filt, NoFilter):
+        given = result.components.get("filter", {}).get("source") == "given"
+        raise ValueError(f"scenario {result.name!r}: consistency needs a filter "
+                         f"({'the filter given to simulate is ' + filt.__class__.__name__ if given else 'filter.type is ' + repr(sc.filter.type)})")
+    if not getattr(filt, "replayable", False):
         raise ValueError(f"scenario {result.name!r}: consistency re-runs the filter from the stored estimate and covariance, "
-                         f"and the {sc.filter.type} filter carries more state than that")
+                         f"and {which} carries more state than that")
     nees = _normalised_squares(pose_residual(result.true_pose, result.estimate), result.covariance)
     if not sc.sensor.is_thesis:
         return Consistency(result.runs, probability, ChiSquareCheck.from_values(nees, 3, probability), None,

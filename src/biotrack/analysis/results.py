@@ -14,10 +14,23 @@ _FINITE = ("time", "reference", "v_d", "w_d", "true_pose", "estimate", "covarian
 """Arrays that hold no NaN in a sound result (a measurement may: a dropped reading is NaN)."""
 _IN_LOOP_ORDER = ("v", "w", "v_s", "wheel_speeds", "true_pose", "estimate", "covariance")
 """The histories in the order a step of the loop makes them: the first non-finite one is where it went wrong."""
+ROLES = ("controller", "filter", "plant")
+"""The components a result records (``SimResult.components``)."""
+SOURCES = ("scenario", "given")
+"""Where a component came from: built from the scenario, or given to ``simulate``."""
+_NOT_ARRAYS = ("scenario", "seed", "plant_signals", "components", "filter")
+"""The fields that are no arrays of the file: its metadata, the signals (each its own member), the filter (not saved)."""
 
 
 class ResultFileError(ValueError):
     """A file that is not a sound biotrack result (``SimResult.load``)."""
+
+
+def _sound_components(components):
+    """A ``SimResult.components`` as a file may hold it: {role: {"class": str, "source": one of SOURCES}}."""
+    return isinstance(components, dict) and all(
+        role in ROLES and isinstance(entry, dict) and set(entry) == {"class", "source"} and isinstance(entry["class"], str)
+        and entry["source"] in SOURCES for role, entry in components.items())
 
 
 def _layout(runs, steps):
@@ -66,6 +79,10 @@ plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants
 parts (one, or one per landmark: (range, bearing)), NaN where nothing was read; ``measurement`` is then
 the pose it read (NaN where it reads none: the heading of a position, all of a landmark reading). None
 for the thesis's sensor, whose reading is ``measurement``.
+``components`` records what ran, {role: {"class": its class's name, "source": "scenario" or "given"}}
+for the controller, the filter and the plant (``ROLES``; "given": passed to ``simulate`` in place of the
+scenario's); it is saved with the result ({} for a result that does not say). ``filter`` is the filter
+object that ran, kept in memory for ``consistency()`` and not saved (None for a loaded result).
     """
 
     scenario: dict
@@ -87,6 +104,8 @@ for the thesis's sensor, whose reading is ``measurement``.
     injected_faults: np.ndarray | None = None
     plant_signals: dict = field(default_factory=dict)
     readings: np.ndarray | None = None
+    components: dict = field(default_factory=dict)
+    filter: object = field(default=None, repr=False, compare=False)
 
     @property
     def name(self):
@@ -114,7 +133,7 @@ for the thesis's sensor, whose reading is ``measurement``.
         return {name: np.count_nonzero(status & int(flag), axis=1) for name, flag in STATUS_NAMES.items()}
 
     def consistency(self, probability=0.95):
-        """NEES and NIS of the filter over the runs against chi-square intervals (``biotrack.consistency``)."""
+        """NEES and NIS of the filter that ran over the runs against chi-square intervals (``biotrack.consistency``)."""
         from .consistency import consistency
 
         return consistency(self, probability)
@@ -178,7 +197,7 @@ for the thesis's sensor, whose reading is ``measurement``.
 
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
         arrays.update({_SIGNAL + name: values for name, values in self.plant_signals.items()})
-        meta = {"format": _FORMAT, "scenario": self.scenario, "seed": self.seed}
+        meta = {"format": _FORMAT, "scenario": self.scenario, "seed": self.seed, "components": self.components}
         with atomic_file(path) as fh:
             np.savez_compressed(fh, _meta=np.array(json.dumps(meta, allow_nan=False)), **arrays)
 
@@ -211,7 +230,7 @@ for the thesis's sensor, whose reading is ``measurement``.
             names = {n[:-4] for n in infos if n.endswith(".npy")}
             signal_names = {n for n in names if n.startswith(_SIGNAL)}
             names -= signal_names
-            known = {f.name for f in fields(cls)} - {"scenario", "seed", "plant_signals"}
+            known = {f.name for f in fields(cls)} - set(_NOT_ARRAYS)
             if len(names) + len(signal_names) != len(infos) or not names <= known | {"_meta"}:
                 fail(f"unknown members {sorted(set(infos) - {n + '.npy' for n in known | {'_meta'}})}")
             missing = (known - set(_OPTIONAL)) | {"_meta"}
@@ -231,6 +250,9 @@ for the thesis's sensor, whose reading is ``measurement``.
             seed, scenario = meta.get("seed"), meta.get("scenario")
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 or not isinstance(scenario, dict):
                 fail("its metadata needs a scenario (a table) and a seed (an integer >= 0)")
+            components = meta.get("components", {})
+            if not _sound_components(components):
+                fail(f"its components must map roles among {', '.join(ROLES)} to a class's name and a source among {', '.join(SOURCES)}")
             pose_shape, command_shape = headers["true_pose"][0], headers["v"][0]
             if len(pose_shape) != 3 or len(command_shape) != 2 or min(pose_shape[0], command_shape[1]) < 1:
                 fail(f"true_pose has shape {pose_shape} and v {command_shape}: not (runs, steps + 1, 3) and (runs, steps)")
@@ -259,7 +281,7 @@ for the thesis's sensor, whose reading is ``measurement``.
             if name in arrays and not np.all(np.isfinite(arrays[name])):
                 fail(f"{name} holds non-finite values")
         signals = {name[len(_SIGNAL):]: arrays.pop(name) for name in signal_names}
-        return cls(scenario=scenario, seed=seed, plant_signals=signals, **arrays)
+        return cls(scenario=scenario, seed=seed, plant_signals=signals, components=components, **arrays)
 
     # ---- tables ----------------------------------------------------------------------------------
 

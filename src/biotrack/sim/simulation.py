@@ -75,6 +75,7 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     """
     sc, ids, seed = _setup(scenario, runs, seed)
     resources.check_memory(sc, ids.size, controller=controller, filter=filter, plant=plant)
+    given = {"controller": controller is not None, "filter": filter is not None, "plant": plant is not None}
     steps, dt = sc.steps, sc.dt
     time = np.arange(steps + 1) * dt
     ref = sc.reference.sample(time)
@@ -92,7 +93,9 @@ def simulate(scenario: "Scenario | str | os.PathLike", runs: "int | Sequence[int
     else:
         hist, signals, readings = _object_loop(sc, controller, filt, plant, ids, int(seed), time, ref)
     _check_stopped(controller, ids, hist[7], dt)
-    return _result(sc, seed, ids, time, ref, controller, hist, signals, readings)
+    ran = {"controller": controller, "filter": filt, "plant": plant}
+    components = {role: {"class": component.__class__.__name__, "source": "given" if given[role] else "scenario"} for role, component in ran.items()}
+    return _result(sc, seed, ids, time, ref, controller, hist, signals, readings, components, filt)
 
 
 def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
@@ -212,7 +215,7 @@ def _check_stopped(controller, ids, status, dt):
                       RobotStoppedWarning, stacklevel=3)
 
 
-def _result(sc, seed, ids, time, ref, controller, histories, signals, readings=None):
+def _result(sc, seed, ids, time, ref, controller, histories, signals, readings=None, components=None, filt=None):
     pose, meas, est, cov, v, w, v_s, status, injected = histories
     return SimResult(
         scenario=sc.to_dict(),
@@ -234,6 +237,8 @@ def _result(sc, seed, ids, time, ref, controller, histories, signals, readings=N
         injected_faults=injected if sc.faults.active else None,
         plant_signals=signals,
         readings=readings,
+        components=components or {},
+        filter=filt,
     )
 
 
