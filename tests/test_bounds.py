@@ -40,11 +40,14 @@ CONTEXT = {
     "reference.size": {"_base": "circle-1", "reference": {"type": "figure_eight"}},
     "dt": {"T": 1e-4},
     **{f"sensor.{k}": {"_base": "circle-landmarks"} for k in ("R", "landmarks", "max_range", "correlation_time", "range_std_slope")},
+    **{f"odometry.{k}": {"filter.type": "ukf", "filter.input": "odometry"} for k in ("scale", "noise")},
+    "odometry.lag": {"filter.type": "ukf", "filter.input": "odometry", "T": 0.3},
 }
 VECTORS = {"start": 3, "disturbance.kick": 3, "disturbance.start_std": 3, "disturbance.estimate_offset": 3,
-           "faults.bias": 3, "reference.start": 2, "reference.centre": 2, "reference.semi_axes": 2, "sensor.R": 2}
+           "faults.bias": 3, "reference.start": 2, "reference.centre": 2, "reference.semi_axes": 2, "sensor.R": 2,
+           "odometry.scale": 2, "odometry.noise": 2}
 POSITIVE = {"start", "disturbance.start_std", "reference.semi_axes", "faults.outlier_size", "filter.psi", "filter.particles",
-            "sensor.R", "sensor.max_range", "sensor.correlation_time", "sensor.range_std_slope"}
+            "sensor.R", "sensor.max_range", "sensor.correlation_time", "sensor.range_std_slope", "odometry.noise", "odometry.lag"}
 
 
 def _load(key, value):

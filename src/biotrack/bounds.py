@@ -66,6 +66,8 @@ MASS = Bound(1e6, "a robot's mass in kg: 1 g to 1000 t", low=1e-3, zero_ok=False
 INERTIA = Bound(1e6, "an inertia in kg m^2: 1e-12 and up, or 0", low=1e-12)
 PLANT_RATE = Bound(1e6, "a loop's bandwidth in rad/s")
 SLOPE = Bound(1e3, "a standard deviation per metre of range")
+ODOMETRY_SCALE = Bound(10.0, "an odometry scale: at most 10 times the wheels' motion")
+ODOMETRY_NOISE = Bound(1e2, "a variance of the odometry per step in m²/s² or rad²/s²: a standard deviation of 10 m/s", low=1e-20)
 
 BOUNDS = {
     "start": POSE,
@@ -123,6 +125,9 @@ BOUNDS = {
     "sensor.max_range": LENGTH,
     "sensor.correlation_time": TIME,
     "sensor.range_std_slope": SLOPE,
+    "odometry.scale": ODOMETRY_SCALE,
+    "odometry.noise": ODOMETRY_NOISE,
+    "odometry.lag": TIME,
 }
 """Dotted key -> its physical bound (see the README's table of keys)."""
 

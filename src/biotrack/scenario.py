@@ -43,6 +43,7 @@ from .plants.kinematic import Disturbance, KinematicPlant
 from .references import REFERENCE_TYPES, Reference
 from .robot import DifferentialDrive
 from .sensors import SensorConfig
+from .sensors.odometry import OdometryConfig
 
 Number = float
 MAX_STEPS = 10**9
@@ -250,11 +251,15 @@ class FilterConfig:
     resample_threshold: float = 0.5
     likelihood: str = "gaussian"
     dof: float = 4.0
+    input: str = "command"
     TYPES: ClassVar[tuple] = ("none", "ekf", "ukf", "svsf", "adaptive_ukf", "particle", "srukf")
+    INPUTS: ClassVar[tuple] = ("command", "odometry")
 
     def __post_init__(self):
         if self.type not in self.TYPES:
             raise ValueError(f"filter.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
+        if self.input not in self.INPUTS:
+            raise ValueError(f"filter.input must be one of {', '.join(self.INPUTS)} (what the filter predicts with), got {self.input!r}")
         SigmaPoints(self.points, self.kappa, self.alpha, self.beta).weights(3)
         p = self.gate_probability
         if p is not None and not 0 < p < 1:
@@ -376,6 +381,7 @@ class Scenario:
     limits: CommandLimits = field(default_factory=CommandLimits)
     plant_config: PlantConfig = field(default_factory=PlantConfig)  # the ``plant`` section
     sensor: SensorConfig = field(default_factory=SensorConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
 
     def __post_init__(self):
         start = np.asarray(self.start, dtype=float)
@@ -398,6 +404,9 @@ class Scenario:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         self.sensor.check_timing(self.dt, self.T)
+        self.odometry.check_timing(self.dt, self.T)
+        if self.filter.input == "odometry" and self.filter.type == "none":
+            raise ValueError("filter.input 'odometry' is what a filter predicts with: it needs a filter (filter.type is 'none')")
         self.filter.build(self.noise, self.sensor)  # each component's own rules first, then the physical bounds
         if not self.sensor.reads_pose and self.filter.type == "none":
             raise ValueError(f"filter.type 'none' runs the controller on the raw reading, which must be the pose; "
@@ -451,7 +460,8 @@ class Scenario:
         _check_depth(doc)
         doc = dict(doc)
         sections = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
-                    "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits, "sensor": SensorConfig}
+                    "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits, "sensor": SensorConfig,
+                    "odometry": OdometryConfig}
         robot, plant = presets.fill(doc.pop("robot", {}), doc.pop("plant", {}))
         doc.update(robot=robot)
         values = {name: _build(kind, doc.pop(name, {}), name) for name, kind in sections.items()}
@@ -492,6 +502,8 @@ class Scenario:
             doc["disturbance"] = _table(self.disturbance)
         if self.limits.active:
             doc["limits"] = _table(self.limits)
+        if not self.odometry.is_default:
+            doc["odometry"] = _table(self.odometry)
         if self.sensor != SensorConfig():  # the type and the keys it changes
             defaults = _table(SensorConfig())
             doc["sensor"] = {k: v for k, v in _table(self.sensor).items() if k == "type" or defaults.get(k) != v}

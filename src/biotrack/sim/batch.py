@@ -27,6 +27,7 @@ from ..geometry import wrap_scalar
 from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
 from ..sensors import compiled as sensors
+from ..sensors import odometry
 from ..sensors.base import STREAM as SENSOR_STREAM
 from ..sensors.base import schedule
 from . import cycle, kinds, streaming
@@ -58,6 +59,7 @@ class SensorLoop(NamedTuple):
     due: np.ndarray  # the steps that take a sample (steps + 1,)
     coefficient: np.ndarray  # each sample's Gauss-Markov coefficient (steps + 1,)
     start: tuple  # the filter's first estimate: the start pose and the estimate's offset
+    odometry: tuple  # ``sensors.odometry`` slots: the filter predicts with the wheels' odometry when ``filter.input`` says so
 
 
 @jit
@@ -204,7 +206,17 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
 
 
 @jit_piece
-def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out):
+def _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w):
+    """Every lane's wheel odometry of step k (``sensors.odometry``) into uo_v, uo_w: the input the filter predicts with."""
+    for j in range(lanes):
+        left, right = (states[signals.WHEEL_LEFT, j], states[signals.WHEEL_RIGHT, j]) if physical else (math.nan, math.nan)
+        v, w = odometry.executed(Sn.odometry, v_[j], w_[j], left, right)
+        uo_v[j], uo_w[j], g = odometry.measure(Sn.odometry, v, w, ring, j, k, (ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3]))
+        ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3] = g
+
+
+@jit_piece
+def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out):
     """Runs lo..hi-1 of the batch in blocks of ``LANES``: each step of ``cycle`` taken for every lane of a
     block in a loop over the lanes, the state of a block held lane by lane (structure of arrays).
 
@@ -223,6 +235,8 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
     own_sensor = sensor_kind != THESIS_SENSOR
     size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if own_sensor else 1
     r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream
+    lag = int(Sn.odometry[odometry.LAG]) if use_odometry else 0
+    ring, ogen, uo_v, uo_w = np.zeros((2 * lag + 2, B)), np.empty((B, 4), dtype=np.uint64), np.empty(B), np.empty(B)  # the odometry's
     physical = W.state_size > signals.FIRST
     dt = L.dt
     steps = v_d.size - 1
@@ -237,12 +251,14 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
     acc = np.empty((streaming.SLOTS, B))
     # the loop works on borrowed views (no atomic reference counts as they pass into the pieces), the owners kept to the end
     owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc,
-              r_, e_, sgen)
+              r_, e_, sgen, ring, ogen, uo_v, uo_w)
     p_, z_, x_, lam_, held_, P_ = borrowed(p_), borrowed(z_), borrowed(x_), borrowed(lam_), borrowed(held_), borrowed(P_)
     x_before, P_before, law_s, v_, w_ = borrowed(x_before), borrowed(P_before), borrowed(law_s), borrowed(v_), borrowed(w_)
     status_, extra_, flags_, stopped_, exact_ = borrowed(status_), borrowed(extra_), borrowed(flags_), borrowed(stopped_), borrowed(exact_)
     keys, gens, states, acc = borrowed(keys), borrowed(gens), borrowed(states), borrowed(acc)
     r_, e_, sgen = borrowed(r_), borrowed(e_), borrowed(sgen)
+    ring, ogen, uo_v, uo_w = borrowed(ring), borrowed(ogen), borrowed(uo_v), borrowed(uo_w)
+    fv, fw = (uo_v, uo_w) if use_odometry else (v_, w_)  # what the filter predicts with: the odometry, or the command
     draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
     for base in range(lo, hi, lanes):
         m = min(lanes, hi - base)
@@ -271,6 +287,11 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
                 _set3(x_, j, x)
                 _set6(P_, j, P)
                 status_[j] = status | repaired
+            if use_odometry:
+                g = run_state(words, run_ids[base + min(j, m - 1)], odometry.STREAM)
+                ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3] = g
+                for q in range(2 * lag + 2):
+                    ring[q, j] = 0.0
             law_s[j] = v_[j] = w_[j] = 0.0
             stopped_[j] = False
             streaming.begin(acc, j)
@@ -338,14 +359,16 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
                     v_h[base + j, k], w_h[base + j, k] = v_[j], w_[j]
                     if law_h.shape[0]:
                         law_h[base + j, k] = law_s[j]
+            if use_odometry:
+                _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w)
             if own_sensor:
-                _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_)
+                _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_)
             elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
-                _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
+                _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
             elif filter_kind == EKF:
-                _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
+                _filter_steps(EKF, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
             else:  # the last filter kind (no other gets here: ``run_batch`` checks the kinds)
-                _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, v_, w_, z_, stopped_, x_before, P_before, exact_)
+                _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
             extra_[:] = 0
         for j in range(m):
             streaming.end(acc, j, _get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
@@ -355,19 +378,20 @@ def _block(V, filter_kind, sensor_kind, lanes, lo, hi, words, run_ids, L, W, Sn,
 _KERNELS = {}
 
 
-def _kernel(V, filter_kind, sensor_kind=THESIS_SENSOR):
+def _kernel(V, filter_kind, sensor_kind=THESIS_SENSOR, use_odometry=False):
     """The compiled loop of one world variant, filter and sensor: ``_block`` with them as constants, compiled
     (or loaded from the cache) on first use, so a process compiles only the loops it runs and the filter's
     kernels it uses. It holds a loop over lanes for each law, chosen as a step starts (the laws are a few
     lines each; a kernel per law too would compile the whole loop four times over)."""
-    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]), int(filter_kind), int(sensor_kind))
+    key = (int(V[0]), bool(V[1]), bool(V[2]), bool(V[3]), bool(V[4]), int(filter_kind), int(sensor_kind), bool(use_odometry))
     if key not in _KERNELS:
-        PLANT, TAILS, FAULTS, ARC, KICK, FILTER, SENSOR = key
+        PLANT, TAILS, FAULTS, ARC, KICK, FILTER, SENSOR, ODOMETRY = key
 
         @jit_variant
         def runs(lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out):
             prefer_wide_vectors()
-            _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, SENSOR, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0, hist, out)
+            _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, SENSOR, ODOMETRY, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0,
+                   hist, out)
 
         _KERNELS[key] = runs
     return _KERNELS[key]
@@ -471,7 +495,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
         hist,
         out,
     )
-    runs = _kernel(cycle.variant(W), est.kind, sensor_kind)
+    runs = _kernel(cycle.variant(W), est.kind, sensor_kind, sc.filter.input == "odometry")
     _in_threads(n, lambda lo, hi: runs(LANES, lo, hi, *args))
     return (hist if record else None), out
 
@@ -480,11 +504,12 @@ def _sensor_loop(sc):
     """(``SensorLoop``, its kind) of the scenario's sensor; THESIS_SENSOR (and a record of the same types,
     unread) for the thesis's."""
     s = sc.sensor
+    od = _slots(sc.odometry.params(sc.dt, sc.robot.wheel_radius, sc.robot.track_width), odometry.SIZE)
     if s.is_thesis:
         empty = np.zeros(1)
-        return SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0)), THESIS_SENSOR
+        return SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od), THESIS_SENSOR
     due, coefficient = schedule(s, sc.steps, sc.dt)
     x0 = np.add(sc.start, sc.disturbance.estimate_offset)
     params = sensors.params(s, s.R_matrix(sc.noise.R), sc.disturbance.measurement_dof)
     return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient,
-                      (float(x0[0]), float(x0[1]), wrap_scalar(float(x0[2])))), s.kind.KIND
+                      (float(x0[0]), float(x0[1]), wrap_scalar(float(x0[2]))), od), s.kind.KIND

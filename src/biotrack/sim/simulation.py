@@ -27,12 +27,16 @@ from ..control.limits import MAX_SPEED, MAX_TURN_RATE
 from ..estimation.base import NoFilter
 from ..estimation.health import REPAIRED, STOPPED, CovarianceRepairWarning, RobotStoppedWarning, StepStatus, check_bad_covariance
 from ..geometry import wrap_angle
-from ..noise.pcg64 import seed_words
+from ..noise.pcg64 import run_state, seed_words
 from ..plants.protocol import check_plant
 from ..plants.signals import FIRST as FIRST_SIGNAL
+from ..plants.signals import WHEEL_LEFT, WHEEL_RIGHT
 from ..progress import progress_bar
 from ..scenario import Scenario, load_scenario
 from ..sensors import Readings
+from ..sensors.odometry import LAG as ODO_LAG
+from ..sensors.odometry import STREAM as ODOMETRY_STREAM
+from ..sensors.odometry import measure_all as measure_odometry
 from ..specs import spec_of
 from . import batch, cycle, kinds, streaming
 
@@ -136,6 +140,10 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         x0 = np.asarray(sc.start) + np.asarray(sc.disturbance.estimate_offset)
         x0 = np.tile([x0[0], x0[1], wrap_angle(x0[2])], (n, 1))
         fusion = cycle.SensorFusion(cycle.sensor_filters(filt, sc.sensor), sc.sensor.delay_steps(dt), dt)
+    odometry = None
+    if sc.filter.input == "odometry":  # the filter predicts with the wheels' odometry (``sensors.odometry``)
+        od = sc.odometry.params(dt, sc.robot.wheel_radius, sc.robot.track_width)
+        odometry = (od, np.zeros((2 * int(od[ODO_LAG]) + 2, n)), np.array([run_state(words, int(i), ODOMETRY_STREAM) for i in ids], dtype=np.uint64))
     P0 = np.broadcast_to(sc.initial_covariance, (n, 3, 3))
     belief = filt.start(x0, P0, seed=seed, runs=ids)
     status[:, 0] = StepStatus.USED
@@ -167,12 +175,21 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
                 signals[name][:, k] = values
         if injected.size:
             injected[:, k + 1] = flags
+        u_filter = u
+        if odometry is not None:
+            wheels = [np.full(n, np.nan)] * 2
+            if compiled_plant and W.state_size > FIRST_SIGNAL:
+                wheels = [states[WHEEL_LEFT], states[WHEEL_RIGHT]]
+            elif not compiled_plant and {"wheel_left", "wheel_right"} <= set(plant.signals):
+                wheels = [signals["wheel_left"][:, k], signals["wheel_right"][:, k]]
+            od, ring, ogens = odometry
+            u_filter = measure_odometry(od, v[:, k], w[:, k], np.ascontiguousarray(wheels[0]), np.ascontiguousarray(wheels[1]), ring, k, ogens)
         if fusion is None:
-            belief = cycle.estimate_objects(filt, belief, u, dt, meas[:, k + 1])
+            belief = cycle.estimate_objects(filt, belief, u_filter, dt, meas[:, k + 1])
         else:
             readings[:, k + 1] = reader.read(k + 1, pose[:, k + 1])
             meas[:, k + 1] = sc.sensor.kind.as_pose(readings[:, k + 1])
-            belief = fusion.step(k + 1, u, readings[:, k + 1])
+            belief = fusion.step(k + 1, u_filter, readings[:, k + 1])
         est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status | np.where(stopped, STOPPED, 0)
     return (pose, meas, est, cov, v, w, v_s, status, injected), signals, readings
 
