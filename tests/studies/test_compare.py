@@ -195,3 +195,37 @@ def test_one_run_gives_means_without_intervals_and_intervals_never_go_below_zero
     assert floor("tracking_rmse") == 0.0 and floor("peak_speed") is None
     summary = Metrics({"tracking_rmse": values, "peak_speed": values - 0.5}).summary()
     assert summary["tracking_rmse"]["ci95"][0] == 0.0 and summary["peak_speed"]["ci95"][0] < -0.5
+
+
+def test_a_suite_varies_the_sensor_and_each_cell_is_its_plain_simulation(tmp_path):
+    marks = "[[2.0, 0.0], [0.0, 2.0], [-2.0, 0.0], [0.0, -2.0], [0.5, 0.5]]"
+    suite = tmp_path / "sensors.toml"
+    suite.write_text(f"""name = "sensors"
+runs = 3
+seed = 4
+metrics = ["estimation_rmse"]
+rank_by = "estimation_rmse"
+filters = ["ukf"]
+[[controller]]
+name = "bioinspired"
+set = {{ "controller.type" = "bioinspired" }}
+[[path]]
+name = "circle"
+scenario = "circle-noise"
+[common]
+T = 2.0
+[[condition]]
+name = "pose"
+set = {{ "noise.R" = 1e-4 }}
+[[condition]]
+name = "gps"
+set = {{ "sensor.type" = "position", "sensor.R" = 1e-4, "sensor.rate" = 10.0 }}
+[[condition]]
+name = "landmarks"
+set = {{ "sensor.type" = "landmarks", "sensor.R" = [1e-4, 1e-4], "sensor.rate" = 5.0, "sensor.landmarks" = {marks} }}
+""")
+    comparison = run_suite(load_suite(suite), jobs=1)
+    assert [c.scenario.sensor.type for c in comparison.cells] == ["pose", "position", "landmarks"]
+    for cell, per_run in zip(comparison.cells, comparison.per_run):
+        expected = biotrack.simulate(cell.scenario, runs=3, seed=4).metrics().per_run["estimation_rmse"]
+        np.testing.assert_array_equal(per_run["estimation_rmse"], expected)
