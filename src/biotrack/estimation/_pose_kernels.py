@@ -470,6 +470,23 @@ def fast_step(kind, p, x, P, v, w, dt, z):
     return x, P, USED if accepted else REJECTED, exact
 
 
+@jit_piece
+def fast_predict(kind, p, x, P, v, w, dt):
+    """``predict`` in branch-free form, for a loop over lanes (the prediction ``fast_step`` makes); returns
+    (x, P, exact). Where ``exact`` is False (a covariance to repair, the UKF's points of a heading spread
+    not ``small_spread``) the caller predicts again by ``predict``; elsewhere the numbers are its own to the
+    bit, with the status 0 (nothing repaired)."""
+    if kind == NO_FILTER:
+        return x, P, True
+    if kind == UKF:
+        x1, P1 = _ukf_moved(x, P, v, w, dt, _six(p, Q6), _seven(p, WM), _seven(p, WC), p[SCALE], True)
+        small = small_spread(P, p[SCALE])
+    else:  # the last of KINDS, EKF (no other kind gets here: ``sim.kinds.check_kinds``)
+        x1, P1 = _ekf_moved(x, P, v, w, dt, _six(p, Q6))
+        small = True
+    return x1, P1, small & positive_definite(P1)
+
+
 # ---- a reading of two components: a position (x, y) or a landmark's (range, bearing) ------------------
 # The thesis's sensor reads the pose; the others' readings have two components, each with its own h
 # (``sensors.position``, ``sensors.landmarks``: ``sensor_kind``, the reading's parameters ``mark``). R is

@@ -118,6 +118,20 @@ def _out_of_line_estimate(kind):
 _estimate_none, _estimate_ukf, _estimate_ekf = (_out_of_line_estimate(kind) for kind in (NO_FILTER, UKF, EKF))
 
 
+def _out_of_line_predict(kind):
+    """``pose.predict`` for a filter of this kind, for the rare lane ``pose.fast_predict`` leaves out (as
+    ``_out_of_line_estimate``)."""
+
+    @jit
+    def predict(p, x, P, v, w, dt):
+        return pose.predict(kind, p, x, P, v, w, dt)
+
+    return predict
+
+
+_predict_ukf, _predict_ekf = _out_of_line_predict(UKF), _out_of_line_predict(EKF)
+
+
 @jit_piece
 def _commands(law_kind, lanes, L, command, x_, law_s, v_, w_, stopped_, acc):
     """The controller's half of a step for every lane, by the law of this kind (a constant: the loop
@@ -188,15 +202,28 @@ def _fuse(filter_kind, sensor_kind, S, marks, p, x, P, r_, j):
 
 
 @jit_piece
-def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_):
+def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_, x_before, P_before, exact_):
     """The filter's half of step k for every lane, read by a sensor of its own (``Sn``): the prediction in a
-    loop over lanes, then, when step k + 1 takes a sample, each lane's readings fused (``_fuse``)."""
+    loop over lanes (the branch-free ``pose.fast_predict``, the lanes it leaves out predicted again one by
+    one), then, when step k + 1 takes a sample, each lane's readings fused (``_fuse``)."""
     for j in range(lanes):
-        x, P, status = pose.predict(filter_kind, L.filter, _get3(x_, j), _get6(P_, j), v_[j], w_[j], L.dt)
+        x, P = _get3(x_, j), _get6(P_, j)
+        _set3(x_before, j, x)
+        _set6(P_before, j, P)
+        x, P, exact_[j] = pose.fast_predict(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt)
         _set3(x_, j, x)
         _set6(P_, j, P)
         extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
-        status_[j] = status | extra_[j] | MISSING
+        status_[j] = extra_[j] | MISSING
+    for j in range(lanes):
+        if not exact_[j]:
+            if filter_kind == UKF:
+                x, P, status = _predict_ukf(L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt)
+            else:  # EKF: fast_predict leaves no lane out without a filter
+                x, P, status = _predict_ekf(L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt)
+            _set3(x_, j, x)
+            _set6(P_, j, P)
+            status_[j] = status | extra_[j] | MISSING
     if Sn.due[k + 1]:
         for j in range(lanes):
             x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, _get3(x_, j), _get6(P_, j), r_, j)
@@ -362,7 +389,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             if use_odometry:
                 _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w)
             if own_sensor:
-                _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_)
+                _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_, x_before, P_before, exact_)
             elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
             elif filter_kind == EKF:
