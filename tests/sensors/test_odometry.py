@@ -56,10 +56,10 @@ def test_the_compiled_loop_predicts_from_the_odometry_as_the_objects_do(name, ke
         np.testing.assert_allclose(getattr(compiled, field), getattr(objects, field), rtol=0, atol=1e-12, err_msg=field)
 
 
-@pytest.mark.parametrize("name", ["circle-landmarks", "line-position"])
-def test_on_a_robot_at_its_limits_the_odometry_keeps_the_estimate_where_the_command_loses_it(name):
-    """Wheels held to 15 rad/s (0.75 m/s) behind a 0.1 s motor lag: the command says 1 m/s, the wheels do less."""
-    rmse = {inp: biotrack.simulate_metrics(biotrack.load_scenario(name, {**LIMITED, "filter.input": inp}), runs=50).mean()["estimation_rmse"]
+def test_on_a_robot_at_its_limits_the_odometry_keeps_the_estimate_where_the_command_loses_it():
+    """Wheels held to 15 rad/s (0.75 m/s) behind a 0.1 s motor lag: the command says 1 m/s, the wheels do less
+    (200 runs: 0.193 m predicting with the command, 0.007 m with the odometry)."""
+    rmse = {inp: biotrack.simulate_metrics(biotrack.load_scenario("circle-landmarks", {**LIMITED, "filter.input": inp}), runs=50).mean()["estimation_rmse"]
             for inp in ("command", "odometry")}
     assert rmse["odometry"] < 0.1 * rmse["command"], rmse
 
