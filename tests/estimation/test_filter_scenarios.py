@@ -68,7 +68,7 @@ def test_consistency_replays_the_svsf_and_says_why_it_cannot_replay_the_others()
     sc = biotrack.load_scenario("line-noise", {"filter.type": "svsf", "T": 0.5})
     c = biotrack.simulate(sc, runs=4).consistency()
     assert np.isfinite(c.nis.pooled) and np.isfinite(c.nees.pooled)
-    for kind in ("adaptive_ukf", "particle"):
+    for kind, name in (("adaptive_ukf", "AdaptiveUKF"), ("particle", "ParticleFilter")):
         r = biotrack.simulate(sc.with_overrides({"filter.type": kind, "filter.particles": 32}), runs=2)
-        with pytest.raises(ValueError, match=f"the {kind} filter carries more state"):
+        with pytest.raises(ValueError, match=f"the {name} that ran carries more state than that"):
             r.consistency()
