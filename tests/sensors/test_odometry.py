@@ -43,13 +43,11 @@ def test_an_odometry_that_reads_the_command_as_it_is_changes_nothing():
     np.testing.assert_array_equal(odo.v, base.v)
 
 
-@pytest.mark.parametrize(("name", "keys"), [
-    ("line-noise", {**LIMITED, "odometry.lag": 0.02}),
-    ("circle-landmarks", {"odometry.scale": [1.05, 0.9], "odometry.lag": 0.03, "odometry.noise": [1e-4, 1e-3]}),
-    ("circle-landmarks", {**LIMITED, "odometry.noise": [1e-4, 1e-3]}),
-])
-def test_the_compiled_loop_predicts_from_the_odometry_as_the_objects_do(name, keys):
-    sc = biotrack.load_scenario(name, {**keys, "filter.input": "odometry"})
+def test_the_compiled_loop_predicts_from_the_odometry_as_the_objects_do():
+    """On a limited plant (the odometry from its wheels), miscalibrated, late and noisy (the thesis's sensor's
+    compiled step with the odometry: ``test_an_odometry_that_reads_the_command_as_it_is_changes_nothing``)."""
+    keys = {**LIMITED, "odometry.scale": [1.05, 0.9], "odometry.lag": 0.03, "odometry.noise": [1e-4, 1e-3]}
+    sc = biotrack.load_scenario("circle-landmarks", {**keys, "filter.input": "odometry"})
     compiled = biotrack.simulate(sc, runs=[0, 3])
     objects = biotrack.simulate(sc, runs=[0, 3], controller=_object_twin(sc.controller.build()))
     for field in ("true_pose", "estimate", "covariance", "v", "w"):

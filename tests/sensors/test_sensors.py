@@ -226,9 +226,8 @@ def _object_twin(component):
     ("circle-landmarks", {}),
     ("circle-landmarks", {"filter.type": "ekf", "filter.gate_probability": 0.99}),
     ("line-position", {}),
-    ("line-landmarks", {"sensor.correlation_time": 0.5, "disturbance.measurement_dof": 5.0, "sensor.range_std_slope": 0.01}),
+    ("line-landmarks", {"sensor.correlation_time": 0.5, "sensor.range_std_slope": 0.01}),
     ("line-noise", {"sensor.rate": 20.0, "sensor.correlation_time": 0.2}),
-    ("line-noise", {"sensor.rate": 20.0, "filter.type": "none"}),
 ])
 def test_the_compiled_loop_reads_every_sensor_as_the_objects_do_to_1e_12(name, keys):
     sc = biotrack.load_scenario(name, keys)

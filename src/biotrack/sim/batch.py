@@ -259,8 +259,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     """
     pose_h, meas_h, est_h, cov_h, v_h, w_h, law_h, status_h, faults_h, signals_h, readings_h = hist
     B = LANES  # the arrays' rows: a constant length, so that LLVM knows rows apart
-    own_sensor = sensor_kind != THESIS_SENSOR
-    size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if own_sensor else 1
+    # ``sensor_kind != THESIS_SENSOR`` is written out at each branch: a comparison of two constants, which numba
+    # prunes before compiling (a flag computed from it would not be), so the thesis's loop compiles none of the rest
+    size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 1
     r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream
     lag = int(Sn.odometry[odometry.LAG]) if use_odometry else 0
     ring, ogen, uo_v, uo_w = np.zeros((2 * lag + 2, B)), np.empty((B, 4), dtype=np.uint64), np.empty(B), np.empty(B)  # the odometry's
@@ -303,7 +304,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 P, repaired = pose.checked_covariance(P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
-            if own_sensor:  # the filter starts at the start pose and corrects with the first sample
+            if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
                 g = run_state(words, run_ids[base + min(j, m - 1)], SENSOR_STREAM)
                 for q in range(size):
                     e_[q, j] = 0.0
@@ -333,9 +334,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                     i = base + j
                     _put(pose_h, i, k, _get3(p_, j))
                     _put(meas_h, i, k, _get3(z_, j))
-                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), P0 if k == 0 and not own_sensor else _get6(P_, j))
+                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), P0 if k == 0 and sensor_kind == THESIS_SENSOR else _get6(P_, j))
                     status_h[i, k] = status_[j]
-                    if own_sensor:
+                    if sensor_kind != THESIS_SENSOR:
                         for q in range(size):
                             readings_h[i, k, q] = r_[q, j] if Sn.due[k] else math.nan
                     if faults_h.shape[0]:
@@ -366,7 +367,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 _set3(lam_, j, lam)
                 _set3(held_, j, held)
                 flags_[j] = flags
-            if own_sensor:  # the sensor's sample of the new poses, where one is due
+            if sensor_kind != THESIS_SENSOR:  # the sensor's sample of the new poses, where one is due
                 for j in range(lanes):
                     if Sn.due[k + 1]:
                         g = (sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3])
@@ -388,7 +389,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                         law_h[base + j, k] = law_s[j]
             if use_odometry:
                 _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w)
-            if own_sensor:
+            if sensor_kind != THESIS_SENSOR:
                 _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_, x_before, P_before, exact_)
             elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
