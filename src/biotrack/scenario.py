@@ -36,6 +36,7 @@ from .estimation import (
     check_covariance,
 )
 from .estimation.models import sensor_models
+from .geometry import wrap_angle
 from .plants.config import PlantConfig
 from .plants.drivetrain import Body
 from .plants.faults import FaultsConfig
@@ -437,6 +438,13 @@ class Scenario:
     def build_filter(self):
         """The filter object of the ``filter`` section, on this scenario's sensor."""
         return self.filter.build(self.noise, self.sensor)
+
+    @property
+    def start_estimate(self):
+        """The filter's first estimate where the sensor reads no pose to start from (any sensor but the
+        thesis's): the start pose offset by ``disturbance.estimate_offset``, the heading wrapped."""
+        x, y, theta = np.add(self.start, self.disturbance.estimate_offset)
+        return float(x), float(y), float(wrap_angle(theta))
 
     @property
     def initial_covariance(self):

@@ -196,10 +196,7 @@ class Tracker:
         if sc.sensor.delay > 0:
             raise ValueError(f"scenario {sc.name!r}: sensor.delay is the simulated sensor's; a tracker fuses each reading as it is "
                              "given (update(t, z) with t the time it was taken, at most the time of the last call)")
-        start = None
-        if not sc.sensor.reads_pose:  # the filter starts at the start pose, as simulate's does
-            x0 = np.add(sc.start, sc.disturbance.estimate_offset)
-            start = (x0[0], x0[1], math.remainder(x0[2], 2 * math.pi))
+        start = None if sc.sensor.reads_pose else sc.start_estimate  # the filter starts at the start pose, as simulate's does
         return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
                    gate_probability, reacquire_after, sensor=sc.sensor, start=start)
 

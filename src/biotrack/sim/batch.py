@@ -23,7 +23,6 @@ from ..control.base import soft_start
 from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING, STOPPED, USED
-from ..geometry import wrap_scalar
 from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
 from ..sensors import compiled as sensors
@@ -537,7 +536,5 @@ def _sensor_loop(sc):
         empty = np.zeros(1)
         return SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od), THESIS_SENSOR
     due, coefficient = schedule(s, sc.steps, sc.dt)
-    x0 = np.add(sc.start, sc.disturbance.estimate_offset)
     params = sensors.params(s, s.R_matrix(sc.noise.R), sc.disturbance.measurement_dof)
-    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient,
-                      (float(x0[0]), float(x0[1]), wrap_scalar(float(x0[2]))), od), s.kind.KIND
+    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient, sc.start_estimate, od), s.kind.KIND

@@ -26,7 +26,6 @@ from ..control import check_controller
 from ..control.limits import MAX_SPEED, MAX_TURN_RATE
 from ..estimation.base import NoFilter
 from ..estimation.health import REPAIRED, STOPPED, CovarianceRepairWarning, RobotStoppedWarning, StepStatus, check_bad_covariance
-from ..geometry import wrap_angle
 from ..noise.pcg64 import run_state, seed_words
 from ..plants.protocol import check_plant
 from ..plants.signals import FIRST as FIRST_SIGNAL
@@ -137,8 +136,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         readings = np.empty((n, steps + 1, *reader.shape))
         readings[:, 0] = reader.read(0, pose[:, 0])
         meas[:, 0] = sc.sensor.kind.as_pose(readings[:, 0])
-        x0 = np.asarray(sc.start) + np.asarray(sc.disturbance.estimate_offset)
-        x0 = np.tile([x0[0], x0[1], wrap_angle(x0[2])], (n, 1))
+        x0 = np.tile(sc.start_estimate, (n, 1))
         fusion = cycle.SensorFusion(cycle.sensor_filters(filt, sc.sensor), sc.sensor.delay_steps(dt), dt)
     odometry = None
     if sc.filter.input == "odometry":  # the filter predicts with the wheels' odometry (``sensors.odometry``)
