@@ -10,7 +10,9 @@ compile time is left out); the table gives the median of the repeats. Each cell 
 process of its own, pinned to one core or given two (biotrack's threads, XLA's, numpy's BLAS follow
 the cores a process may use). ``--baseline SRC`` is the ``src`` folder of another biotrack checkout
 (``git worktree add ../before v0.x``: the scalar loop, one run per thread), measured the same way in
-the same run. The slow peers run fewer runs (stated in the table) and are scaled per robot-step;
+the same run. Where biotrack runs the kernels built with the package for the CPU's x86-64 level
+(``biotrack._jit.PREBUILT``), the same loop compiled for this very CPU (``BIOTRACK_PREBUILT=0``) is
+measured beside them. The slow peers run fewer runs (stated in the table) and are scaled per robot-step;
 every loop is linear in runs x steps. A second table gives biotrack's cost per robot-step over runs,
 steps and threads (flat when the time is linear in runs x steps). Also timed: one control cycle (UKF
 predict + update + controller) of biotrack's online ``Tracker`` against the same cycle written with
@@ -321,6 +323,7 @@ def bench_jax(runs, repeats):
 
 PEERS = {
     "biotrack": "biotrack (loop in SIMD lanes)",
+    "native": "biotrack compiled for this very CPU",
     "before": "biotrack before (--baseline)",
     "jax": "JAX (lax.scan + vmap, float64, jit)",
     "numpy": "plain numpy (vectorised over runs)",
@@ -330,7 +333,7 @@ PEERS = {
 
 def _cell(peer, runs, repeats):
     """Seconds per robot-step of one peer, in this process (its cores already set by the caller)."""
-    if peer in ("biotrack", "before"):
+    if peer in ("biotrack", "native", "before"):
         return bench_biotrack(runs, repeats)
     return {"jax": bench_jax, "numpy": bench_numpy, "filterpy": bench_filterpy}[peer](runs, repeats)
 
@@ -340,6 +343,8 @@ def _measure_apart(peer, runs, repeats, cores, src=None):
     env = dict(os.environ)
     if src:
         env["PYTHONPATH"] = str(Path(src).resolve())
+    if peer == "native":  # not the kernels built with the package for the CPU's x86-64 level (biotrack._jit.PREBUILT)
+        env["BIOTRACK_PREBUILT"] = "0"
     cpus = sorted(os.sched_getaffinity(0))[:cores] if hasattr(os, "sched_getaffinity") else None
     code = ("import os, sys, json; sys.path.insert(0, {here!r}); "
             "cpus = {cpus!r}; cpus and os.sched_setaffinity(0, cpus); "
@@ -365,13 +370,17 @@ def main(argv=None):
     both = min(2, cpus)
     print(f"{cpus}-core {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
           f"{SCENARIO}: 1000 steps a run; median of {args.repeats} repeats, each cell a process of its own")
-    plan = [("biotrack", args.runs, None), ("before", args.runs // 4, args.baseline), ("jax", args.jax_runs, None),
+    from biotrack import _jit
+
+    level = _jit.LEVEL
+    print(f"biotrack's kernels: {'built with the package for ' + level if level else 'compiled for this CPU'} ({_jit.llvmlite.binding.get_host_cpu_name()})")
+    plan = [("biotrack", args.runs, None), ("native", args.runs if level else 0, None), ("before", args.runs // 4, args.baseline), ("jax", args.jax_runs, None),
             ("numpy", args.numpy_runs, None), ("filterpy", args.filterpy_runs, None)]
     rows = []
     for peer, runs, src in plan:
-        if peer == "before" and not src:
+        if (peer == "before" and not src) or not runs:
             continue
-        reps = args.repeats if peer in ("biotrack", "before", "jax") else max(1, args.repeats // 2)
+        reps = args.repeats if peer in ("biotrack", "native", "before", "jax") else max(1, args.repeats // 2)
         rows.append((peer, runs, [_measure_apart(peer, runs, reps, cores, src) for cores in (1, both)]))
     ours = rows[0][2]
     print(f"\n{'closed loop':38s} {'runs':>6s} {'1 core: steps/s':>16s} {f'{both} cores: steps/s':>17s} {'biotrack is (1 / ' + str(both) + ')':>22s}")

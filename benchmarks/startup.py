@@ -1,11 +1,14 @@
-"""Start-up: how long a single run takes from the shell, the first time ever (compiling) and afterwards (cached).
+"""Start-up: how long a single run takes from the shell, the first time ever and afterwards (cached).
 
 Each measurement is a fresh process, as a user's ``biotrack run NAME`` is. For each scenario a new, empty
-kernel cache (``NUMBA_CACHE_DIR``, a temporary folder) is made: the first run in it compiles every kernel
-the run needs (cold), the next ``--repeats`` load them from that cache (warm). Reported: the child's wall
-time and its CPU time (user + sys, from ``os.wait4``), medians over the repeats. On a shared machine the
-CPU time is the steadier guide; wall time includes waiting for a core. For reference it also times a
-process that only imports numba (the floor under any run) and one that imports biotrack's CLI.
+kernel cache (``NUMBA_CACHE_DIR``, a temporary folder) is made for each first run: ``first`` is a fresh
+install's first run (its cache starts from the kernels built with the package, ``biotrack._jit.PREBUILT``,
+where they are for this CPU and these sources), ``compile`` the same compiling every kernel for this very
+CPU (``BIOTRACK_PREBUILT=0``: what a first run costs where no prebuilt kernels apply); the next
+``--repeats`` load the kernels from a filled cache (``warm``). Reported: the child's wall time and its CPU
+time (user + sys, from ``os.wait4``), medians over the repeats. On a shared machine the CPU time is the
+steadier guide; wall time includes waiting for a core. For reference it also times a process that only
+imports numba (the floor under any run) and one that imports biotrack's CLI.
 
     python benchmarks/startup.py                           # line-4 (no filter) and line-noise (UKF)
     python benchmarks/startup.py --repeats 9 --cold-repeats 2 circle-noise
@@ -21,8 +24,8 @@ import sys
 import tempfile
 import time
 
-TARGET_COLD, TARGET_WARM = 30.0, 2.0
-"""Seconds: the first ever run (compiling), and a run that finds the kernels cached."""
+TARGETS = {"first": 10.0, "compile": 30.0, "warm": 2.0}
+"""CPU seconds: a fresh install's first run, a first run compiling every kernel, a run that finds them cached."""
 
 
 def timed(cmd, env):
@@ -45,17 +48,21 @@ def biotrack_command():
     return [script] if script else [sys.executable, "-m", "biotrack"]
 
 
-def measure(cmd, repeats, cache, cold_repeats=0):
-    """[("cold" | "warm", (wall, cpu))]: cold runs each start from an empty cache (the first in ``cache``),
-    warm runs find ``cache`` filled."""
+def measure(cmd, repeats, cold_repeats=0):
+    """[("first" | "compile" | "warm", (wall, cpu))]: each first run starts from an empty cache, with the
+    prebuilt kernels (``first``) and without (``compile``); the warm runs find a cache the first run filled."""
     rows = []
-    for i in range(cold_repeats):
-        with tempfile.TemporaryDirectory(prefix="biotrack-cold-") as empty:
-            rows.append(("cold", timed(cmd, dict(os.environ, NUMBA_CACHE_DIR=cache if i == 0 else empty))))
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-    if not cold_repeats:
-        timed(cmd, env)  # fill the cache
-    rows += [("warm", timed(cmd, env)) for _ in range(repeats)]
+    with tempfile.TemporaryDirectory(prefix="biotrack-cache-") as caches:
+        for i in range(max(cold_repeats, 1)):
+            for kind, env in (("first", {}), ("compile", {"BIOTRACK_PREBUILT": "0"})):
+                if kind == "compile" and not cold_repeats:
+                    continue
+                cache = os.path.join(caches, f"{kind}-{i}")
+                timing = timed(cmd, dict(os.environ, NUMBA_CACHE_DIR=cache, **env))
+                if cold_repeats:
+                    rows.append((kind, timing))
+        env = dict(os.environ, NUMBA_CACHE_DIR=os.path.join(caches, "first-0"))
+        rows += [("warm", timed(cmd, env)) for _ in range(repeats)]
     return rows
 
 
@@ -70,7 +77,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", default=["line-4", "line-noise"], help="Shipped scenario names or TOML files.")
     parser.add_argument("--repeats", type=int, default=5, help="Warm runs per scenario (default 5).")
-    parser.add_argument("--cold-repeats", type=int, default=1, help="Cold runs per scenario, each compiling from scratch (default 1).")
+    parser.add_argument("--cold-repeats", type=int, default=1, help="First runs per scenario of each kind, each on an empty cache (default 1).")
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.cold_repeats < 0:
         parser.error("--repeats must be >= 1 and --cold-repeats >= 0")
@@ -81,7 +88,10 @@ def main(argv=None):
     print(f"{os.cpu_count()}-core {platform.machine()}, Python {platform.python_version()}, numba {numba.__version__}; "
           f"load average {load[0]:.2f} at the start; medians of the runs; CPU = user + sys of the child process")
     print()
-    header = f"{'command':44s} {'cache':5s} {'runs':>4s} {'wall s':>8s} {'CPU s':>8s}  target"
+    from biotrack import _jit
+
+    print(f"prebuilt kernels: {_jit.LEVEL or 'none for this CPU and these sources'}")
+    header = f"{'command':36s} {'run':7s} {'runs':>4s} {'wall s':>8s} {'CPU s':>8s}  target"
     print(header)
     print("-" * len(header))
     bt = biotrack_command()
@@ -89,16 +99,15 @@ def main(argv=None):
              ([sys.executable, "-c", "import biotrack.cli"], "python -c 'import biotrack.cli'", 0, None)]
     cases += [(bt + ["run", name], f"biotrack run {name}", args.cold_repeats, name) for name in args.scenarios]
     for cmd, label, cold, scenario in cases:
-        with tempfile.TemporaryDirectory(prefix="biotrack-cache-") as cache:
-            rows = measure(cmd, args.repeats, cache, cold)
-        for kind in ("cold", "warm"):
+        rows = measure(cmd, args.repeats, cold)
+        for kind in ("first", "compile", "warm"):
             s = summary(rows, kind)
             if s is None:
                 continue
             n, wall, cpu = s
-            target = (TARGET_COLD if kind == "cold" else TARGET_WARM) if scenario else None
+            target = TARGETS[kind] if scenario else None
             note = "" if target is None else f"<= {target:g} s: {'met' if cpu <= target else 'NOT met'} (CPU)"
-            print(f"{label:44s} {kind:5s} {n:4d} {wall:8.2f} {cpu:8.2f}  {note}", flush=True)
+            print(f"{label:36s} {kind:7s} {n:4d} {wall:8.2f} {cpu:8.2f}  {note}", flush=True)
     print()
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     return 0

@@ -50,6 +50,11 @@ def user_pose_model():
                            state_angles=POSE_ANGLES, meas_angles=POSE_ANGLES)
 
 
+COMPILE = {"BIOTRACK_PREBUILT": "0"}
+"""The environment of a process that compiles its kernels: the kernels built with the package
+(``biotrack._jit.PREBUILT``) left out, so an empty ``NUMBA_CACHE_DIR`` stays empty until it compiles."""
+
+
 def cpu_seconds(pid):
     """CPU seconds used so far by process ``pid``, its threads and its descendants (those still running and
     those it has waited for): a measure of work that a loaded machine does not stretch, as it does wall time."""

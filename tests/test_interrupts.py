@@ -15,7 +15,7 @@ from biotrack import interrupts
 from biotrack.cli import main
 from biotrack.outputs import staged_folder
 from biotrack.report import experiments
-from conftest import cpu_seconds, wait_for_exit, wait_until_working
+from conftest import COMPILE, cpu_seconds, wait_for_exit, wait_until_working
 
 
 def _swallowing_simulate(*args, **kwargs):
@@ -182,7 +182,7 @@ def test_ctrl_c_while_kernels_compile_ends_the_command_at_once(tmp_path):
     import queue
     import threading
 
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, **COMPILE, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     proc = subprocess.Popen([sys.executable, "-m", "biotrack", "run", "line-noise", "--runs", "2"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
     lines = queue.Queue()

@@ -104,6 +104,15 @@ def test_keys_that_are_read_say_nothing(overrides):
     assert _ignored(overrides) == []
 
 
+def test_a_section_replaced_whole_decides_for_the_keys_it_holds():
+    """The report's pose-sensor arm of ``create-line`` replaces the filter section with no filter: the file's
+    odometry (read by its filter, which predicts with it) is not the file's fault, as with ``filter.input`` set."""
+    pose = {"sensor": {"type": "pose"}, "noise.R": 1e-4}
+    assert _ignored({**pose, "filter": {"type": "none"}}, "create-line") == []
+    assert _ignored({"filter.input": "command"}, "create-line") == []
+    assert len(_ignored({**pose, "filter": {"type": "none"}, "odometry.lag": 0.1}, "create-line")) == 1  # set by the caller: said
+
+
 def test_shipped_scenarios_and_what_show_writes_load_without_a_word():
     for name in biotrack.shipped_scenarios():
         assert _ignored({}, name) == [], name

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import biotrack
-from conftest import cpu_seconds
+from conftest import COMPILE, cpu_seconds
 
 BOUND = 60.0  # s: the most a test waits in all (a loaded machine: 2 cores at a load average of 14)
 
@@ -600,7 +600,7 @@ def test_use_sim_time_without_a_clock_is_a_warning_within_a_second(world, node):
 def test_on_a_cold_kernel_cache_sigint_during_the_compile_ends_the_node_within_a_second(world, tmp_path, node):
     """An empty kernel cache (a fresh NUMBA_CACHE_DIR): the node says it compiles, and SIGINT in the
     middle of the compile ends it at once (exit 130) instead of after the compile (55 s under load)."""
-    p = world.start(node, "circle-noise", env={"NUMBA_CACHE_DIR": str(tmp_path / "cold")})
+    p = world.start(node, "circle-noise", env={**COMPILE, "NUMBA_CACHE_DIR": str(tmp_path / "cold")})
     world.wait_for(lambda: p.poll() is not None or cpu_seconds(p.pid) > 4.0, "the compile under way", BOUND)
     assert p.poll() is None, world.logs()
     cpu = cpu_seconds(p.pid)

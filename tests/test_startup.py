@@ -17,6 +17,7 @@ import biotrack
 from biotrack import _jit
 from biotrack.estimation import ekf, ukf
 from biotrack.estimation.models import linear_model
+from conftest import COMPILE
 
 PACKAGE = Path(biotrack.__file__).resolve().parent
 
@@ -89,7 +90,7 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
     code = ("import json, biotrack.robot as r\n"
             "value = r.body_error(0.0, 0.0, 4.0, 0.0, 0.0, 0.0)[2]\n"
             "print(json.dumps({'file': r.__file__, 'value': value, 'hits': sum(r.body_error.stats.cache_hits.values())}))")
-    env = {"PYTHONPATH": str(tmp_path / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**COMPILE, "PYTHONPATH": str(tmp_path / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     first, second = _child(code, **env), _child(code, **env)
     assert first["file"].startswith(str(tmp_path))
     assert first["value"] == pytest.approx(4.0 - 2 * np.pi) and first["hits"] == 0
@@ -156,7 +157,7 @@ def test_a_run_compiles_its_own_filters_and_plants_kernels_alone_and_says_so_onc
             "           'repair': health.repair_covariance, 'limited': limited.step, 'dynamic': dynamic.step,\n"
             "           'faults': faults.inject, 'tails': pcg64.chisquare, 'law': laws.law}\n"
             "print(json.dumps({name: len(k.signatures) for name, k in kernels.items()}))")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    env = {**os.environ, **COMPILE, "NUMBA_CACHE_DIR": str(tmp_path)}
     cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert json.loads(cold.stdout.splitlines()[-1]) == {"ukf": 0, "ekf": 0, "kalman": 0, "repair": 0, "limited": 0, "dynamic": 0,
                                                         "faults": 0, "tails": 0, "law": 1}
@@ -179,7 +180,7 @@ def test_a_compile_is_said_whenever_one_happens_with_the_time_it_took_here_befor
             "a, angles = np.zeros(3), np.array([False, False, True])\n"
             "geometry.residual(a, a, angles)\n"
             "geometry.add_wrapped(a, a, angles)\n")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, **COMPILE, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     (tmp_path / "log.txt").write_text("")
 
     def run(*args):

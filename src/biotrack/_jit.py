@@ -7,7 +7,9 @@ processes (set ``NUMBA_DISABLE_JIT=1`` to run it as plain Python, e.g. under a d
 Model functions (a filter's f, h and their Jacobians) are passed to the kernels as first-class
 functions of fixed signature, so one compiled, cached kernel serves every model, the user's included.
 Nothing compiles at import: a kernel compiles (or loads from the cache) on its first call, so a process
-pays only for the kernels it uses. The cache is kept per state of the package's sources.
+pays only for the kernels it uses. The cache is kept per state of the package's sources, and starts from
+the kernels built with the package for the CPU's x86-64 level where they are for these sources
+(``PREBUILT``): a fresh install's first run loads them instead of compiling.
 """
 
 import hashlib
@@ -15,16 +17,20 @@ import json
 import logging
 import math
 import os
+import pickle
+import platform
 import shutil
 import sys
+import tarfile
 import threading
 import time
 from pathlib import Path
 
+import llvmlite.binding
 import numba
 import numba.core.event
 from numba import types
-from numba.core import caching, ir, ir_utils, typeinfer
+from numba.core import caching, ir, ir_utils, registry, typeinfer
 from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.compiler_machinery import FunctionPass, register_pass
@@ -44,6 +50,86 @@ def _source_digest():
         h.update(path.relative_to(_PACKAGE).as_posix().encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
+
+
+DIGEST = _source_digest()
+"""The state of the package's sources that this process runs: its kernel cache's folder is named by it."""
+
+
+# ---- kernels built ahead of time ------------------------------------------------------------------------
+
+PREBUILT = _PACKAGE / "_prebuilt"
+"""Kernels compiled when the package was built (``tools/prebuild_kernels.py``): one archive of a kernel
+cache per x86-64 level (``<level>.tar.xz``) and ``manifest.json`` naming the sources, numba, Python and
+platform they were compiled for. Where all of them are this process's, its kernel cache starts from the
+archive of the highest level the CPU has (``prebuilt_level``), and every kernel of the process, loaded or
+compiled, is code for that level rather than for this very CPU: the same instructions on the CPUs each
+level names (the numbers are the same to the bit: ``tests/test_prebuilt.py``). Elsewhere (another CPU
+family, OS or numba, sources changed since the build, ``BIOTRACK_PREBUILT=0``, or ``NUMBA_CPU_NAME`` /
+``NUMBA_CPU_FEATURES`` set) kernels compile for this CPU, as they always did."""
+
+LEVELS = {
+    "x86-64-v4": ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"),
+    "x86-64-v3": ("avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe", "xsave"),
+    "x86-64-v2": ("cx16", "sahf", "popcnt", "sse3", "sse4.1", "sse4.2", "ssse3"),
+}
+"""The x86-64 micro-architecture levels (psABI), each with the CPU features it adds to the one below."""
+
+
+def cpu_levels(features):
+    """The x86-64 levels a CPU with ``features`` (a name -> bool mapping, llvmlite's) runs, highest first."""
+    have = {name for name, on in features.items() if on}
+    ordered = list(LEVELS)
+    return [level for i, level in enumerate(ordered) if all(set(LEVELS[below]) <= have for below in ordered[i:])]
+
+
+def platform_tag():
+    """What a prebuilt kernel's object code is for, besides the CPU: OS, machine, Python."""
+    return f"{sys.platform}-{platform.machine().lower()}-cp{sys.version_info[0]}{sys.version_info[1]}"
+
+
+def prebuilt_manifest():
+    """``PREBUILT``'s manifest, or None where there is none or it cannot be read."""
+    try:
+        manifest = json.loads((PREBUILT / "manifest.json").read_text())
+        return manifest if isinstance(manifest, dict) else None
+    except (OSError, ValueError):
+        return None
+
+
+def prebuilt_level(manifest=None, features=None):
+    """The level of the prebuilt kernels this process runs, or None: see ``PREBUILT`` for when."""
+    manifest = prebuilt_manifest() if manifest is None else manifest
+    if (os.environ.get("BIOTRACK_PREBUILT", "1") == "0" or os.environ.get("NUMBA_CPU_NAME") or os.environ.get("NUMBA_CPU_FEATURES") is not None
+            or numba.config.DISABLE_JIT or not manifest or manifest.get("digest") != DIGEST or manifest.get("numba") != numba.__version__
+            or manifest.get("platform") != platform_tag()):
+        return None
+    built = set(manifest.get("levels") or ())
+    runs = cpu_levels(llvmlite.binding.get_host_cpu_features() if features is None else features)
+    return next((level for level in runs if level in built and (PREBUILT / f"{level}.tar.xz").is_file()), None)
+
+
+LEVEL = None if "_toplevel_target_context" in vars(registry.cpu_target) else prebuilt_level()
+"""The x86-64 level this process's kernels are code for, or None: for this very CPU (also where numba had
+compiled before biotrack was imported: its code generator was then made for this CPU)."""
+if LEVEL is not None:
+    numba.config.CPU_NAME, numba.config.CPU_FEATURES = LEVEL, ""
+
+
+def _seed(root, level):
+    """Start the kernel cache ``root`` of a source state from the prebuilt archive of ``level``: unpacked
+    beside it, then moved in place whole (a process starting at the same time finds it either absent or
+    complete); a cache folder that exists already is left as it is."""
+    staged = root.with_name(f".{root.name}.{os.getpid()}.seed")
+    try:
+        with tarfile.open(PREBUILT / f"{level}.tar.xz") as archive:
+            members = [m for m in archive.getmembers() if m.isfile() and not Path(m.name).is_absolute() and ".." not in Path(m.name).parts]
+            archive.extractall(staged, members=members, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
+        os.rename(staged, root)
+    except (OSError, tarfile.TarError, EOFError):  # another process seeded it first, or the archive is unreadable: compile
+        pass
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
 
 
 KEEP_CACHES = 4
@@ -94,7 +180,7 @@ class _SourceDigestLocator(caching.UserProvidedCacheLocator):
     """
 
     parent = Path(os.environ.get("NUMBA_CACHE_DIR") or _user_cache_dir() / "biotrack")
-    root = parent / f"kernels-{_source_digest()}"
+    root = parent / f"kernels-{DIGEST}"
     _pruned = False
 
     def ensure_cache_path(self):
@@ -102,12 +188,27 @@ class _SourceDigestLocator(caching.UserProvidedCacheLocator):
         if not cls._pruned:  # once a process, before the first kernel's folder is made
             cls._pruned = True
             _prune_caches(cls.parent, cls.root)
+            if LEVEL is not None and not cls.root.exists():
+                cls.parent.mkdir(parents=True, exist_ok=True)
+                _seed(cls.root, LEVEL)
         super().ensure_cache_path()
 
     def __init__(self, py_func, py_file):
         self._py_file = py_file
         self._lineno = py_func.__code__.co_firstlineno
         self._cache_path = str(self.root / self.get_suitable_cache_subpath(py_file))
+
+    @classmethod
+    def get_suitable_cache_subpath(cls, py_file):
+        """The file's folder inside the package (numba's default names it by a hash of its absolute path,
+        which would tie a cache to where the package is installed)."""
+        folder = Path(py_file).resolve().parent.relative_to(_PACKAGE)
+        return "_".join(("biotrack", *folder.parts))
+
+    def get_source_stamp(self):
+        """The sources' state (numba's default, the file's time and size, differs between installs of the
+        same sources; the folder is the sources' state already)."""
+        return DIGEST
 
     @classmethod
     def from_function(cls, py_func, py_file):
@@ -194,6 +295,8 @@ class _CompileNotice(numba.core.event.Listener):
         if self.depth > 1:
             return
         self.interrupt.start()
+        if RECORD:
+            _record_compile(event.data)
         kernel = _kernel_name(event.data["dispatcher"])
         self.started = time.perf_counter()
         if self.started - self.ended > RUN_GAP:
@@ -264,6 +367,34 @@ def _record_compiles(first, seconds, again):
         os.replace(staged, path)
     except OSError:  # a cache folder we cannot write: the next compile says what is typical
         pass
+
+
+RECORD = os.environ.get("BIOTRACK_RECORD_COMPILES")
+"""A file to which each compile that Python asked for (not one inside another kernel's) is added, as the
+way to make the kernel and its signature again in another process (``tools/prebuild_kernels.py``)."""
+
+
+def made_by(kernel, factory, *args):
+    """Mark ``kernel`` as what ``factory(*args)`` returns (a kernel made in a function, not at a module's top),
+    for ``RECORD``; returns it."""
+    kernel.biotrack_made_by = (factory.__module__, factory.__qualname__, args)
+    return kernel
+
+
+def _record_compile(data):
+    """Add to ``RECORD`` how to make this compile again: the kernel (a module's name for it, or the call that
+    made it) and the signature."""
+    dispatcher = data["dispatcher"]
+    recipe = getattr(dispatcher, "biotrack_made_by", None)
+    if recipe is None:
+        module = sys.modules[dispatcher.py_func.__module__]
+        name = next((k for k, v in vars(module).items() if v is dispatcher), None)
+        if name is None:
+            raise RuntimeError(f"{_kernel_name(dispatcher)}: a kernel compiled from Python that neither its module names nor made_by marks")
+        recipe = (module.__name__, name, None)
+    line = pickle.dumps((recipe, tuple(data["args"]), data["return_type"])).hex() + "\n"
+    with open(RECORD, "a") as f:  # one write of a line: processes compiling at once each add theirs whole
+        f.write(line)
 
 
 compile_notice = _CompileNotice()

@@ -452,7 +452,8 @@ def ignored_keys(sc, doc, given=(), overridden=None):
             dotted = f"{section}.{key}"
             if key == "type" or key not in defaults:
                 continue
-            if dotted not in given and (value == defaults[key] or overridden.intersection(_deciding(section, key))):
+            deciding = _deciding(section, key)  # set by an override of the key or of its whole section
+            if dotted not in given and (value == defaults[key] or any(k in overridden or k.split(".")[0] in overridden for k in deciding)):
                 continue
             why = _why_ignored(sc, section, key)
             if why:

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import vmath
-from .._jit import borrowed, jit, jit_inline, jit_piece, jit_variant, keep_alive, prefer_wide_vectors
+from .._jit import borrowed, jit, jit_inline, jit_piece, jit_variant, keep_alive, made_by, prefer_wide_vectors
 from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
 from ..control.limits import sane_command
@@ -420,7 +420,7 @@ def _kernel(V, filter_kind, sensor_kind=THESIS_SENSOR, use_odometry=False):
             _block((PLANT, TAILS, FAULTS, ARC, KICK), FILTER, SENSOR, ODOMETRY, lanes, lo, hi, words, run_ids, L, W, Sn, ref, v_d, w_d, ramp, P0,
                    hist, out)
 
-        _KERNELS[key] = runs
+        _KERNELS[key] = made_by(runs, _kernel, key[:5], *key[5:])
     return _KERNELS[key]
 
 
