@@ -1,6 +1,6 @@
 """Start-up: importing biotrack loads no heavy module it does not need and compiles nothing; the kernels of
 fixed signature compile on first use, to that signature; the on-disk cache is keyed by every source file,
-so a changed callee never leaves a stale caller."""
+so a changed callee never leaves a stale caller (the files no compiled code depends on excepted)."""
 
 import json
 import os
@@ -104,6 +104,64 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
     third = _child(code, **env)
     assert third["value"] == 4.0 and third["hits"] == 0
     assert len(list((tmp_path / "cache").glob("kernels-*"))) == 2  # one folder per state of the sources
+    figures = tmp_path / "src" / "biotrack" / "report" / "figures.py"  # a file no kernel depends on (_jit.NOT_COMPILED)
+    figures.write_text(figures.read_text() + "\n# changed\n")
+    fourth = _child(code, **env)
+    assert fourth == {**third, "hits": 1} and len(list((tmp_path / "cache").glob("kernels-*"))) == 2
+
+
+def _module_level_imports(name, path):
+    """The biotrack modules ``name`` (file ``path``) imports outside its functions and classes (what its
+    kernels can see), with the packages they are in."""
+    import ast
+
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    found = set()
+    for top in ast.parse(path.read_text()).body:
+        if isinstance(top, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            continue
+        for node in ast.walk(top):
+            if isinstance(node, ast.Import):
+                found.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]) if node.level else ""
+                module = ".".join(filter(None, [base, node.module]))
+                found.add(module)
+                found.update(f"{module}.{a.name}" for a in node.names)
+    parents = {".".join(m.split(".")[:i]) for m in found for i in range(1, m.count(".") + 1)}
+    return {m for m in found | parents if m.startswith("biotrack")}
+
+
+def test_the_files_left_out_of_the_cache_key_are_none_that_compiled_code_depends_on():
+    """``_jit.NOT_COMPILED`` (a change to them keeps the kernels): no module there defines a kernel, and none is
+    imported at the top of a module that defines one, nor of any module those import at theirs."""
+    import importlib
+    import pkgutil
+
+    from numba.core.dispatcher import Dispatcher
+    from numba.core.extending import _Intrinsic
+
+    files = {}
+    for info in pkgutil.walk_packages(biotrack.__path__, "biotrack."):
+        files[info.name] = Path(importlib.util.find_spec(info.name).origin)
+    files["biotrack"] = PACKAGE / "__init__.py"
+
+    def defines_kernels(name):
+        module = importlib.import_module(name)
+        return any((isinstance(v, Dispatcher) and v.py_func.__module__ == name) or (isinstance(v, _Intrinsic) and v._defn.__module__ == name)
+                   for v in vars(module).values())
+
+    kernels = {name for name in files if defines_kernels(name)}
+    assert {"biotrack.sim.batch", "biotrack.estimation.ukf", "biotrack.geometry", "biotrack.data.replay"} <= kernels
+    seen, todo = set(), list(kernels)
+    while todo:
+        name = todo.pop()
+        if name not in seen and name in files:
+            seen.add(name)
+            todo.extend(_module_level_imports(name, files[name]))
+    left_out = {name for name, path in files.items() if not _jit._compiled_from(path)}
+    assert {"biotrack.cli", "biotrack.report.figures", "biotrack.ros.node"} <= left_out
+    assert left_out.isdisjoint(seen), sorted(left_out & seen)
 
 
 def test_the_folders_of_old_source_states_are_removed_in_time(tmp_path):

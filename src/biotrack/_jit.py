@@ -43,17 +43,32 @@ from . import interrupts
 _PACKAGE = Path(__file__).resolve().parent
 
 
+NOT_COMPILED = ("__main__.py", "cli.py", "report/", "ros/", "studies/", "analysis/consistency.py", "data/fetch.py", "data/figures.py",
+                "data/identify.py", "data/simulated.py", "data/tune.py", "gym/__init__.py", "gym/env.py", "gym/render.py", "gym/sb3.py",
+                "plants/mujoco.py")
+"""The package's files (a name ending in / is a folder) that no compiled code depends on: they define no
+kernel, and no module that defines one imports them at its top, nor any module those import at theirs
+(a kernel sees its module's globals alone; ``tests/test_startup.py`` checks both). Left out of the
+digest: a change to the command line, the report or the ROS nodes keeps every kernel compiled."""
+
+
+def _compiled_from(path):
+    name = path.relative_to(_PACKAGE).as_posix()
+    return not any(name == x or (x.endswith("/") and name.startswith(x)) for x in NOT_COMPILED)
+
+
 def _source_digest():
-    """A digest of every source file of the package (and of numba's version)."""
+    """A digest of the package's source files that compiled code depends on (and of numba's version)."""
     h = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(_PACKAGE.rglob("*.py")):
+    for path in sorted(p for p in _PACKAGE.rglob("*.py") if _compiled_from(p)):
         h.update(path.relative_to(_PACKAGE).as_posix().encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
 
 DIGEST = _source_digest()
-"""The state of the package's sources that this process runs: its kernel cache's folder is named by it."""
+"""The state of the package's sources that this process's kernels are compiled from: its kernel cache's
+folder is named by it."""
 
 
 # ---- kernels built ahead of time ------------------------------------------------------------------------

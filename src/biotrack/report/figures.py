@@ -139,7 +139,7 @@ def experiment_figure(title, traces, equal_aspect=False, zoom=None, on_position=
     The reference (P_d and the feed-forward ω_d, v_d of (2.57)-(2.58)) is drawn dashed in black; each
     trace's robot in its colour (the first widest, so that a trace drawn on it leaves it visible); with
     ``measurement`` the raw measurements z as grey dots and with ``estimate`` the filter's estimate
-    dotted. With a ``zoom`` the figure has two rows: (a), a close-up of (a) and (d) each trace's distance
+    dotted. With a ``zoom`` the figure has two rows: (a), a close-up of (a) (unlettered) and (d) each trace's distance
     to the reference; (b), (c) and (e) the estimation error |p̂ − p| beside the raw |z − p|.
     ``on_position(ax)`` draws more on panel (a) before the legend is made (a sensor's landmarks).
     """
@@ -185,7 +185,7 @@ def _close_up(ax_p, ax_z, traces, widths, zoom):
     ax_z.set_xlim(x0, x1)
     ax_z.set_ylim(y0, y1)
     ax_p.indicate_inset((x0, y0, x1 - x0, y1 - y0), edgecolor="0.2", lw=1.2, alpha=1.0)
-    ax_z.set_title(f"(a) close-up: x {x0:.2f} to {x1:.2f} m, y {y0:.2f} to {y1:.2f} m "
+    ax_z.set_title(f"close-up of (a): x {x0:.2f} to {x1:.2f} m, y {y0:.2f} to {y1:.2f} m "
                    f"(robot at t = {last.result.time[k]:g} s)", fontsize=10)
 
 
