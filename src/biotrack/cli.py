@@ -682,14 +682,16 @@ def sweep():
 def sweep_run(sweep_file, scheduler, workers, out, resume):
     """Run SWEEP.toml (a shipped name or a file): every point x runs, into Parquet parts."""
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
 
+    from .progress import remaining_column
     from .studies.sweep import check_out, load_sweep, require_extra, run_sweep, sweep_name
 
     require_extra("distributed", "pyarrow")
     out = check_out(out or f"biotrack-sweep-{sweep_name(sweep_file)}", resume)  # before any work
     console = Console()
-    with Progress(console=console, transient=True) as bar:
+    columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TaskProgressColumn(), remaining_column())
+    with Progress(*columns, console=console, transient=True) as bar:
         task = bar.add_task("validating points", total=None)
         s = load_sweep(sweep_file, progress=lambda done, total: bar.update(task, completed=done, total=total))
         bar.update(task, description="parts", completed=0, total=None)

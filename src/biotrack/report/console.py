@@ -10,10 +10,11 @@ import time
 from rich import box
 from rich.console import Console, Group
 from rich.padding import Padding
-from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from rich.text import Text
 
+from ..progress import remaining_column
 from . import Progress as ProgressHooks
 
 # Rough cost of one simulation in units of one noise-free control step, for an even progress bar:
@@ -34,7 +35,7 @@ class RichProgress(ProgressHooks):
         self.console = console or Console(stderr=True)
         self.bar = Progress(SpinnerColumn(), TextColumn("[bold]{task.fields[stage]:<11}"), BarColumn(),
                             TaskProgressColumn(), TextColumn("{task.fields[count]}"), TimeElapsedColumn(),
-                            TimeRemainingColumn(), TextColumn("{task.description}"), console=self.console)
+                            remaining_column(), TextColumn("{task.description}"), console=self.console)
         self.costs, self.done, self.failed = {}, 0, 0
 
     def __enter__(self):
