@@ -1,9 +1,40 @@
-"""The validators shared by the entry points: time steps, covariances."""
+"""The validators, in one home: numbers with their bound, time steps, covariances. Each raises a ValueError
+naming the key and the rule, where the input enters."""
 
 import math
 import numbers
 
 import numpy as np
+
+
+def is_real(value):
+    """A real number of Python's or numpy's (not a bool, not a string or an array)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def check_number(name, value, above=None, at_least=None, unit="", allow_none=False):
+    """``value`` as a float; a ValueError naming ``name`` unless it is a finite real number, above ``above``
+    or at least ``at_least`` where given (``unit``: said after the rule, e.g. "(s)"); None passes with
+    ``allow_none``."""
+    if value is None and allow_none:
+        return None
+    rule = "" if above is None and at_least is None else f" > {above:g}" if above is not None else f" >= {at_least:g}"
+    ok = is_real(value) and math.isfinite(value) and (above is None or value > above) and (at_least is None or value >= at_least)
+    if not ok:
+        raise ValueError(f"{name} must be a finite number{rule}{' ' + unit if unit else ''}, got {value!r}")
+    return float(value)
+
+
+def check_positive(owner, **values):
+    """Each ``owner.name`` a finite number > 0 (gains, sizes, rates)."""
+    for name, value in values.items():
+        check_number(f"{owner}.{name}", value, above=0)
+
+
+def check_nonnegative(owner, **values):
+    """Each ``owner.name`` a finite number >= 0."""
+    for name, value in values.items():
+        check_number(f"{owner}.{name}", value, at_least=0)
 
 
 def check_time_step(dt, name="dt"):

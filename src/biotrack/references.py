@@ -18,6 +18,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 
 from ._jit import jit
+from .checks import check_positive
 
 
 class ReferenceSample(NamedTuple):
@@ -178,12 +179,6 @@ def _check_finite(owner, **values):
             raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
 
 
-def _check_positive(owner, **values):
-    for name, value in values.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{owner}.{name} must be a finite number > 0, got {value!r}")
-
-
 def _point(owner, name, value):
     arr = np.asarray(value, dtype=float)
     if arr.shape != (2,):
@@ -204,7 +199,7 @@ class Line(Reference):
     def __post_init__(self):
         object.__setattr__(self, "start", _point("reference", "start", self.start))
         _check_finite("reference", heading=self.heading)
-        _check_positive("reference", speed=self.speed)
+        check_positive("reference", speed=self.speed)
 
     def _kernel_params(self):
         return LINE, (*self.start, float(self.heading), float(self.speed), 0.0, 0.0)
@@ -226,7 +221,7 @@ class Circle(Reference):
 
     def __post_init__(self):
         object.__setattr__(self, "centre", _point("reference", "centre", self.centre))
-        _check_positive("reference", radius=self.radius, rate=self.rate)
+        check_positive("reference", radius=self.radius, rate=self.rate)
         _check_finite("reference", phase=self.phase)
         if self.direction not in ("ccw", "cw"):
             raise ValueError(f"reference.direction must be 'ccw' or 'cw', got {self.direction!r}")
@@ -249,7 +244,7 @@ class Ellipse(Reference):
     def __post_init__(self):
         object.__setattr__(self, "semi_axes", _point("reference", "semi_axes", self.semi_axes))
         object.__setattr__(self, "centre", _point("reference", "centre", self.centre))
-        _check_positive("reference", semi_axes_a=self.semi_axes[0], semi_axes_b=self.semi_axes[1], rate=self.rate)
+        check_positive("reference", semi_axes_a=self.semi_axes[0], semi_axes_b=self.semi_axes[1], rate=self.rate)
         _check_finite("reference", phase=self.phase)
 
     def _kernel_params(self):
@@ -267,7 +262,7 @@ class FigureEight(Reference):
 
     def __post_init__(self):
         object.__setattr__(self, "centre", _point("reference", "centre", self.centre))
-        _check_positive("reference", size=self.size, rate=self.rate)
+        check_positive("reference", size=self.size, rate=self.rate)
 
     def _kernel_params(self):
         return FIGURE_EIGHT, (float(self.size), *self.centre, float(self.rate), 0.0, 0.0)
@@ -290,7 +285,7 @@ class FunctionReference(Reference):
     def __post_init__(self):
         if not callable(self.position):
             raise ValueError("reference.position must be a callable of time")
-        _check_positive("reference", h=self.h)
+        check_positive("reference", h=self.h)
 
     def _call(self, fn, t, name):
         out = np.asarray(fn(t), dtype=float)

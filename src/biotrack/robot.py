@@ -9,6 +9,7 @@ import numpy as np
 
 from . import vmath
 from ._jit import jit, jit_inline
+from .checks import check_positive
 from .geometry import wrap_scalar
 
 
@@ -108,10 +109,7 @@ class DifferentialDrive:
     track_width: float = 0.3
 
     def __post_init__(self):
-        for name in ("wheel_radius", "track_width"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"robot.{name} must be a finite number > 0, got {value!r}")
+        check_positive("robot", wheel_radius=self.wheel_radius, track_width=self.track_width)
 
     def wheel_speeds(self, v, w):
         """(v, w) -> wheel angular speeds (w_L, w_R) in rad/s (2.51-2.52)."""

@@ -21,8 +21,8 @@ import numpy as np
 import tomli_w
 
 from . import bounds, presets
+from .checks import check_number, check_positive
 from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
-from .control.base import check_gains
 from .control.limits import CommandLimits
 from .estimation import (
     ON_BAD_COVARIANCE,
@@ -184,7 +184,7 @@ class ControllerConfig:
     def __post_init__(self):
         if self.type not in self.TYPES:
             raise ValueError(f"controller.type must be one of {', '.join(self.TYPES)}, got {self.type!r}")
-        check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
+        check_positive("controller", C1=self.C1, C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
         for law in self.TYPES:  # every key is checked, whichever law reads it
             self._build(law)
 
@@ -491,9 +491,7 @@ class Scenario:
             raise ValueError(f"start must be finite, got {self.start!r}")
         object.__setattr__(self, "start", tuple(float(v) for v in start))
         for name in ("T", "dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+            check_number(name, getattr(self, name), above=0)
         if self.dt > self.T:
             raise ValueError(f"dt must not exceed T, got dt = {self.dt!r} and T = {self.T!r}")
         steps = self.T / self.dt

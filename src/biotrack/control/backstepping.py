@@ -6,8 +6,9 @@ import numpy as np
 
 from .. import vmath
 from .._jit import jit, jit_inline
+from ..checks import check_nonnegative, check_positive
 from ..specs import spec
-from .base import Controller, check_gains, check_nonnegative
+from .base import Controller
 
 KIND = 0
 """The compiled cycle's code for this law; its parameters are (C1, C2, C3)."""
@@ -50,7 +51,7 @@ class Backstepping(Controller):
     soft_start_tau: float = 0.0
 
     def __post_init__(self):
-        check_gains("controller", C1=self.C1, C2=self.C2, C3=self.C3)
+        check_positive("controller", C1=self.C1, C2=self.C2, C3=self.C3)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
 
     @property

@@ -41,20 +41,6 @@ def _conditioned(error, v_d, w_d, scale):
     return out, v_out, w_out
 
 
-def check_gains(owner, **gains):
-    """Raise ValueError unless every gain is a finite number > 0."""
-    for name, value in gains.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{owner}.{name} must be a finite number > 0, got {value!r}")
-
-
-def check_nonnegative(owner, **values):
-    """Raise ValueError unless every value is a finite number >= 0."""
-    for name, value in values.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
-
-
 class Controller:
     """A tracking law u = (v, w) from the body-frame error, batched over runs.
 

@@ -6,9 +6,10 @@ import numpy as np
 
 from .. import vmath
 from .._jit import jit, jit_inline
+from ..checks import check_nonnegative, check_positive
 from ..specs import spec
 from .backstepping import backstepping_law
-from .base import Controller, check_gains, check_nonnegative
+from .base import Controller
 
 KIND = 1
 """The compiled cycle's code for this law; its parameters are (C2, C3, A, B, D), its state v_s."""
@@ -72,7 +73,7 @@ class Bioinspired(Controller):
     state_names = ("v_s",)
 
     def __post_init__(self):
-        check_gains("controller", C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
+        check_positive("controller", C2=self.C2, C3=self.C3, A=self.A, B=self.B, D=self.D)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
 
     @property

@@ -23,8 +23,9 @@ import numpy as np
 
 from .. import vmath
 from .._jit import jit, jit_inline
+from ..checks import check_nonnegative, check_positive
 from ..specs import spec
-from .base import Controller, check_gains, check_nonnegative
+from .base import Controller
 
 KIND = 3
 """The compiled cycle's code for this law; its parameters are (lookahead, point_gain)."""
@@ -72,7 +73,7 @@ class FeedbackLinearization(Controller):
     soft_start_tau: float = 0.0
 
     def __post_init__(self):
-        check_gains("controller", lookahead=self.lookahead, point_gain=self.point_gain)
+        check_positive("controller", lookahead=self.lookahead, point_gain=self.point_gain)
         check_nonnegative("controller", soft_start_tau=self.soft_start_tau)
 
     @property

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._jit import jit, jit_inline
-from .base import check_gains
+from ..checks import check_positive
 
 MAX_SPEED = 1e3
 """m/s: a commanded speed beyond it is absurd for any wheeled robot; the loop stops the robot instead."""
@@ -56,7 +56,7 @@ class CommandLimits:
 
     def __post_init__(self):
         given = {name: getattr(self, name) for name in ("v_max", "w_max", "dv_max", "dw_max") if getattr(self, name) is not None}
-        check_gains("limits", **given)
+        check_positive("limits", **given)
 
     @property
     def active(self):

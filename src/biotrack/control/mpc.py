@@ -22,8 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._jit import jit
+from ..checks import check_nonnegative, check_positive
 from ..robot import unicycle_step
-from .base import Controller, check_gains, check_nonnegative
+from .base import Controller
 
 _blas = []  # the process's ThreadpoolController, found once (finding the libraries reads /proc)
 
@@ -119,7 +120,7 @@ class MPC(Controller):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= most:
                 raise ValueError(f"controller.{name} must be an integer >= 1 and <= {most}, got {value!r}")
-        check_gains("controller", step=self.step, w_max=self.w_max, q_position=self.q_position)
+        check_positive("controller", step=self.step, w_max=self.w_max, q_position=self.q_position)
         check_nonnegative("controller", q_heading=self.q_heading, r_speed=self.r_speed, r_rate=self.r_rate, soft_start_tau=self.soft_start_tau)
         if not (math.isfinite(self.v_min) and math.isfinite(self.v_max) and self.v_min < self.v_max):
             raise ValueError(f"controller.v_min must be below controller.v_max (both finite), got {self.v_min!r} and {self.v_max!r}")

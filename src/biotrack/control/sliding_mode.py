@@ -26,8 +26,9 @@ import numpy as np
 
 from .. import vmath
 from .._jit import jit, jit_inline
+from ..checks import check_nonnegative, check_positive
 from ..specs import spec
-from .base import Controller, check_gains, check_nonnegative
+from .base import Controller
 
 KIND = 2
 """The compiled cycle's code for this law; its parameters are (K_X, K_theta, eta_X, eta_theta, c_Y, layer)."""
@@ -96,7 +97,7 @@ class SlidingMode(Controller):
     soft_start_tau: float = 0.0
 
     def __post_init__(self):
-        check_gains("controller", eta_X=self.eta_X, eta_theta=self.eta_theta, c_Y=self.c_Y, boundary_layer=self.boundary_layer)
+        check_positive("controller", eta_X=self.eta_X, eta_theta=self.eta_theta, c_Y=self.c_Y, boundary_layer=self.boundary_layer)
         check_nonnegative("controller", K_X=self.K_X, K_theta=self.K_theta, soft_start_tau=self.soft_start_tau)
         if self.switching not in SWITCHING:
             raise ValueError(f"controller.switching must be one of {', '.join(SWITCHING)}, got {self.switching!r}")

@@ -19,6 +19,7 @@ import numpy as np
 from numba import types
 
 from .._jit import MEASUREMENT_FN, PROCESS_FN, jit, kernel, mask, mat, mats, vec
+from ..checks import check_number
 from ..geometry import residual, wrap_scalar
 from ..noise.streams import covariance_sqrt, filter_generator
 from .base import Filter, flags
@@ -146,8 +147,7 @@ def check_settings(particles, resample_threshold, likelihood, dof):
         raise ValueError(f"filter.resample_threshold must be in (0, 1] (a fraction of the particles), got {resample_threshold!r}")
     if likelihood not in LIKELIHOODS:
         raise ValueError(f"filter.likelihood must be one of {', '.join(LIKELIHOODS)}, got {likelihood!r}")
-    if not (np.isfinite(dof) and dof > 0):
-        raise ValueError(f"filter.dof must be a finite number > 0, got {dof!r}")
+    check_number("filter.dof", dof, above=0)
 
 
 @dataclass(frozen=True)

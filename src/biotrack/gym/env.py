@@ -16,6 +16,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import resources
+from ..checks import check_number
 from ..control.limits import MAX_SPEED, MAX_TURN_RATE
 from ..estimation import _pose_kernels as pose
 from ..noise.pcg64 import seed_words
@@ -39,15 +40,11 @@ AUTORESET_MODES = tuple(AutoresetMode)
 
 
 def _positive(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
+    return check_number(name, value, above=0)
 
 
 def _nonnegative(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
+    return check_number(name, value, at_least=0)
 
 
 def _seed(name, value):

@@ -17,6 +17,8 @@ model: the plant is the truth they do not know.
 import math
 from dataclasses import dataclass
 
+from ..checks import check_number
+
 PLANT_TYPES = ("kinematic", "limited", "dynamic", "mujoco")
 KEYS = {
     "kinematic": (),
@@ -56,9 +58,7 @@ class PlantConfig:
                 raise ValueError(f"plant.{name} applies to the {who} plant{'s' if len(users) > 1 else ''}, "
                                  f"not to plant.type = {self.type!r}")
         for name in ("wheel_speed_max", "wheel_accel_max", "torque_max", "friction"):
-            value = getattr(self, name)
-            if value is not None and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"plant.{name} must be a finite number > 0 (leave it out for no limit), got {value!r}")
+            check_number(f"plant.{name}", getattr(self, name), above=0, unit="(leave it out for no limit)", allow_none=True)
         if not (math.isfinite(self.physics_step) and self.physics_step > 0):
             raise ValueError(f"plant.physics_step must be a finite time > 0 (s), got {self.physics_step!r}")
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._jit import jit
+from ..checks import check_number
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import next_double, next_uint64, run_state, standard_normal
 from ..noise.streams import run_generator
@@ -41,13 +42,6 @@ NEVER_STEPS = 2.0**52
 ``scenario.MAX_STEPS`` (1e9) steps. Below it, consecutive steps k dt are distinct floats, so the
 measurement before ``stuck_from`` is found in a step or two; beyond it they are not (1e23 s at
 dt = 0.01 would be 1e25 steps)."""
-
-
-def _finite_at_least(name, value, low, allow_none=True):
-    if value is None and allow_none:
-        return
-    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= low):
-        raise ValueError(f"faults.{name} must be a finite number >= {low}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -66,10 +60,10 @@ class FaultsConfig:
     def __post_init__(self):
         for name in ("outlier_probability", "dropout_probability"):
             p = getattr(self, name)
-            _finite_at_least(name, p, 0.0, allow_none=False)
+            check_number(f"faults.{name}", p, at_least=0)
             if p > 1:
                 raise ValueError(f"faults.{name} must be a probability in [0, 1], got {p!r}")
-        _finite_at_least("outlier_size", self.outlier_size, 0.0, allow_none=False)
+        check_number("faults.outlier_size", self.outlier_size, at_least=0)
         if self.outlier_probability > 0 and self.outlier_size == 0:
             raise ValueError("faults.outlier_size must be > 0 when faults.outlier_probability is")
         windows = self.dropout_windows
@@ -83,13 +77,12 @@ class FaultsConfig:
                 raise ValueError(f"faults.dropout_windows: each window must be [start, end] with 0 <= start < end (s), got {w!r}")
             clean.append((float(w[0]), float(w[1])))
         object.__setattr__(self, "dropout_windows", tuple(clean))
-        _finite_at_least("stuck_from", self.stuck_from, 0.0)
-        _finite_at_least("bias_from", self.bias_from, 0.0)
+        check_number("faults.stuck_from", self.stuck_from, at_least=0, allow_none=True)
+        check_number("faults.bias_from", self.bias_from, at_least=0, allow_none=True)
         if self.stuck_duration is not None:
             if self.stuck_from is None:
                 raise ValueError("faults.stuck_duration needs faults.stuck_from")
-            if not (isinstance(self.stuck_duration, (int, float)) and self.stuck_duration > 0 and math.isfinite(self.stuck_duration)):
-                raise ValueError(f"faults.stuck_duration must be a finite number > 0 (s), got {self.stuck_duration!r}")
+            check_number("faults.stuck_duration", self.stuck_duration, above=0, unit="(s)")
         bias = np.asarray(self.bias, dtype=float)
         if bias.shape != (3,) or not np.all(np.isfinite(bias)):
             raise ValueError(f"faults.bias must be three finite numbers [x, y, theta] (m, m, rad), got {self.bias!r}")

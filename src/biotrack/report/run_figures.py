@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import check_number
 from ..outputs import atomic_path
 from .figures import Trace, _darker, _figure, colour, experiment_figure
 
@@ -268,8 +269,7 @@ def check_animation_options(fps, speed):
     """Refuse an ``fps`` or ``speed`` an animation cannot take (ValueError naming it)."""
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or not 1 <= fps <= 120:
         raise ValueError(f"fps must be an integer in [1, 120], got {fps!r}")
-    if isinstance(speed, bool) or not (isinstance(speed, (int, float)) and np.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed must be a finite number > 0, got {speed!r}")
+    check_number("speed", speed, above=0)
 
 
 def write_frames(fig, moving, draw, frames, path, fps):
