@@ -110,3 +110,6 @@ def test_the_api_reference_builds_from_the_docstrings(tmp_path):
     pages = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.html")}
     assert {"biotrack/report.html", "biotrack/report/run_figures.html", "biotrack/studies/compare.html"} <= pages, sorted(pages)
     assert "animate_run" in (tmp_path / "biotrack" / "report" / "run_figures.html").read_text()
+    for page in tmp_path.rglob("*.html"):  # reST's ``code`` renders as code: none left in the text (the source listings keep theirs)
+        text = re.sub(r'<div class="pdoc-code codehilite">.*?</div>', "", page.read_text(), flags=re.S)
+        assert "``" not in text, (page.relative_to(tmp_path), text[max(text.index("``") - 200, 0):text.index("``") + 200])

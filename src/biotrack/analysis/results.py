@@ -69,20 +69,20 @@ class SimResult:
     Poses have shape (runs, steps + 1, 3) at the times ``time`` (steps + 1,); commands, wheel speeds
     and the shunting state v_s have one entry per control step (runs, steps[, 2]). ``v_s`` is None
     for a controller without a shunting neuron. ``covariance`` is the filter's P, (runs, steps + 1, 3, 3).
-``measurement_status`` (runs, steps + 1), int8, holds the ``StepStatus`` flags of each filter step
-(what was done with that measurement: used, partial, missing, rejected, plus repaired); the first
-measurement, which starts the filter, is "used". ``injected_faults`` (runs, steps + 1), int8, holds
-the flags of the sensor faults injected into each measurement (``biotrack.plants.faults``: OUTLIER,
-DROPOUT, STUCK, BIAS), or is None when the scenario injects none. ``plant_signals`` holds the
-plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants.protocol``).
-``readings`` (runs, steps + 1, parts, m) holds what a sensor other than the thesis's read, each sample's
-parts (one, or one per landmark: (range, bearing)), NaN where nothing was read; ``measurement`` is then
-the pose it read (NaN where it reads none: the heading of a position, all of a landmark reading). None
-for the thesis's sensor, whose reading is ``measurement``.
-``components`` records what ran, {role: {"class": its class's name, "source": "scenario" or "given"}}
-for the controller, the filter and the plant (``ROLES``; "given": passed to ``simulate`` in place of the
-scenario's); it is saved with the result ({} for a result that does not say). ``filter`` is the filter
-object that ran, kept in memory for ``consistency()`` and not saved (None for a loaded result).
+    ``measurement_status`` (runs, steps + 1), int8, holds the ``StepStatus`` flags of each filter step
+    (what was done with that measurement: used, partial, missing, rejected, plus repaired); the first
+    measurement, which starts the filter, is "used". ``injected_faults`` (runs, steps + 1), int8, holds
+    the flags of the sensor faults injected into each measurement (``biotrack.plants.faults``: OUTLIER,
+    DROPOUT, STUCK, BIAS), or is None when the scenario injects none. ``plant_signals`` holds the
+    plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants.protocol``).
+    ``readings`` (runs, steps + 1, parts, m) holds what a sensor other than the thesis's read, each sample's
+    parts (one, or one per landmark: (range, bearing)), NaN where nothing was read; ``measurement`` is then
+    the pose it read (NaN where it reads none: the heading of a position, all of a landmark reading). None
+    for the thesis's sensor, whose reading is ``measurement``.
+    ``components`` records what ran, {role: {"class": its class's name, "source": "scenario" or "given"}}
+    for the controller, the filter and the plant (``ROLES``; "given": passed to ``simulate`` in place of the
+    scenario's); it is saved with the result ({} for a result that does not say). ``filter`` is the filter
+    object that ran, kept in memory for ``consistency()`` and not saved (None for a loaded result).
     """
 
     scenario: dict

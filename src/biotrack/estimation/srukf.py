@@ -85,7 +85,7 @@ def sqrt_unscented_transform(Y, Wm, Wc, noise_sqrt, angles):
 
     QR of [sqrt(W_i) (Y_i - mean), i >= 1 | noise_sqrt], then cholupdate with sqrt(|W0|) (Y_0 - mean)
     and the sign of W0. Returns (mean, S, ok); ok is False when the downdate for W0 < 0 fails, and S is
-then the factor before it.
+    then the factor before it.
     """
     mean = weighted_mean(Y, Wm, angles)
     n, k = mean.size, Y.shape[0]
