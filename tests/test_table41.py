@@ -1,4 +1,4 @@
-"""Table 4.1 of the thesis: peak linear speed on the three lines, both controllers (SPEC section 6)."""
+"""Table 4.1 of the thesis: peak linear speed on the three lines, both controllers."""
 
 import pytest
 
@@ -22,7 +22,7 @@ def test_peak_speed_within_one_percent_of_the_thesis(scenario, controller):
 
 
 def test_the_texts_B_2_does_not_reproduce_the_bioinspired_column():
-    """SPEC section 6: B = 2 (the value printed in section 4.1) gives peaks near 1.21/1.29/1.35."""
+    """B = 2 (the value printed in the thesis's section 4.1) gives peaks near 1.21/1.29/1.35."""
     peaks = [
         biotrack.simulate(biotrack.load_scenario(name, {"controller.B": 2.0})).metrics().per_run["peak_speed"][0]
         for name in ("line-4", "line-5", "line-6")

@@ -1,4 +1,4 @@
-"""The experiments of the thesis (SPEC section 5) as simulations to run, and the numbers computed from them.
+"""The experiments of the thesis (its Chapter 4 and Fig. 5.1) as simulations to run, and the numbers computed from them.
 
 A ``Simulation`` names one call of ``biotrack.simulate``: a shipped scenario, dotted overrides and whether
 it is a Monte Carlo experiment (``runs`` runs) or a deterministic one (a single run). Simulations are keyed,
@@ -115,7 +115,7 @@ def run_simulations(simulations, runs, seed, on_start=None, on_done=None, worker
     return {sim.key: outcomes[sim.key] for sim in unique}
 
 
-# ---- the experiments of SPEC section 5 ---------------------------------------------------------------
+# ---- the experiments of the thesis (Chapter 4, Fig. 5.1) ---------------------------------------------
 
 
 def controller_pair(scenario, overrides=None, monte_carlo=False, suffix=""):

@@ -194,7 +194,7 @@ def _table41(results, config):
                f"bioinspired column is off by up to {100 * worst_b2:.1f}%, so the table was made with B = 3")
     blocks = [
         Text("Peak linear speed (the thesis's \"speed overshoot\") on the lines y = 4, 5, 6 from (0, 2.5, 0), no noise, "
-             "T = 10 s, dt = 0.01 s, C1 = 1, C2 = 4, C3 = 3, A = 4, D = 2, soft start τ = 0.5 s (SPEC §5-6). "
+             "T = 10 s, dt = 0.01 s, C1 = 1, C2 = 4, C3 = 3, A = 4, D = 2, soft start τ = 0.5 s (the thesis's §4.1). "
              "\"ours\" uses B = 3; the B = 2 columns use the value printed in §4.1. Backstepping has no B."),
         Table(("path", "controller", "thesis (m/s)", "ours, B = 3 (m/s)", "rel. error", "ours, B = 2 (m/s)", "rel. error, B = 2"),
               tuple(rows), "Table 4.1 side by side"),
