@@ -76,6 +76,33 @@ def test_the_python_blocks_run(doc, tmp_path, monkeypatch):
         exec(compile(block, f"{doc.name} python block {i + 1}", "exec"), namespace)
 
 
+def _anchors(path):
+    """The anchors of a Markdown file's headings as GitHub makes them (lower case, punctuation dropped,
+    spaces as hyphens; a repeated heading's gets -1, -2, ...)."""
+    anchors, seen = set(), {}
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)
+    for heading in re.findall(r"^#{1,6} (.+)$", text, flags=re.M):
+        slug = re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+        anchors.add(f"{slug}-{seen[slug]}" if slug in seen else slug)
+        seen[slug] = seen.get(slug, 0) + 1
+    return anchors
+
+
+@pytest.mark.parametrize("doc", [*DOCS, ROOT / "benchmarks" / "README.md"], ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_the_links_resolve(doc):
+    """Every relative link names a file there is, and an anchor of it there is (the README's parts link each other)."""
+    text = re.sub(r"```.*?```", "", doc.read_text(), flags=re.S)
+    broken = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target):
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (doc.parent / path).resolve() if path else doc
+        if not dest.exists() or (anchor and dest.suffix == ".md" and anchor not in _anchors(dest)):
+            broken.append(target)
+    assert not broken, broken
+
+
 SHELL = [(doc, cmd) for doc in DOCS for cmd in _commands(doc)]
 
 
