@@ -57,6 +57,48 @@ def _circles(graph):
     return circles
 
 
+def _defined(path):
+    """The names a module's file defines at its top (assignments, functions, classes, imports; those under a
+    top-level ``if`` or ``try`` too: biotrack's lazy names are imported under ``if TYPE_CHECKING``)."""
+    names, body = set(), list(ast.parse(path.read_text()).body)
+    while body:
+        node = body.pop()
+        if isinstance(node, ast.If | ast.Try):
+            body += node.body + node.orelse + getattr(node, "finalbody", []) + [n for h in getattr(node, "handlers", []) for n in h.body]
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            for target in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                names.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+        elif isinstance(node, ast.Import | ast.ImportFrom):
+            names.update((a.asname or a.name).split(".")[0] for a in node.names)
+    return names
+
+
+def test_every_import_of_the_package_names_a_module_or_name_that_is_there():
+    """Inside functions too (a moved module's lazy imports are found by no import at the top)."""
+    modules = _modules()
+    wrong = []
+    for name, path in sorted(modules.items()):
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] == "biotrack"):
+                base = package
+                for _ in range(node.level - 1):
+                    base = base.rpartition(".")[0]
+                target = ".".join(filter(None, [base if node.level else "", node.module or ""]))
+                if target not in modules:
+                    wrong.append(f"{name}:{node.lineno} imports {target}, no module of the package")
+                    continue
+                for alias in node.names:
+                    if f"{target}.{alias.name}" not in modules and alias.name != "*" and alias.name not in _defined(modules[target]):
+                        wrong.append(f"{name}:{node.lineno} imports {alias.name} from {target}, which has no such name")
+            elif isinstance(node, ast.Import):
+                wrong += [f"{name}:{node.lineno} imports {a.name}, no module of the package" for a in node.names
+                          if a.name.split(".")[0] == "biotrack" and a.name not in modules]
+    assert not wrong, "\n".join(wrong)
+
+
 def test_no_import_circle():
     modules = _modules()
     circles = _circles({name: _imports(name, path, modules) for name, path in modules.items()})
@@ -64,7 +106,7 @@ def test_no_import_circle():
 
 
 ALLOWED_CIRCLES = {
-    frozenset({"biotrack._jit", "biotrack.interrupts"}):
+    frozenset({"biotrack._jit", "biotrack.runtime.interrupts"}):
         "the compile notice (_jit) lets Ctrl-C end a compile (interrupts.ExitOnInterrupt), and the process pool "
         "(interrupts.run_in_processes) shares the notice's flag with its workers (_jit.share_compile_notice, "
         "imported inside the pool's functions)",
@@ -88,3 +130,16 @@ def test_no_compiled_path_dispatches_on_type_or_reads_private_attributes():
             if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
                 owner = node.value.id if isinstance(node.value, ast.Name) else None
                 assert owner in ("self", "cls"), f"{rel}:{node.lineno} reads the private attribute {node.attr} of {owner or 'an object'}"
+
+
+def test_a_moved_module_is_still_found_by_its_old_name():
+    import importlib
+    import warnings
+
+    for old, new in biotrack._MOVED.items():
+        biotrack.__dict__.pop(old, None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            module = getattr(biotrack, old)
+        assert module is importlib.import_module(new, "biotrack"), old
+        assert any(issubclass(w.category, DeprecationWarning) and f"biotrack{new}" in str(w.message) for w in caught), old

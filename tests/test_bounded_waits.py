@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from biotrack import interrupts, outputs
+from biotrack.runtime import interrupts, outputs
 
 
 def test_a_pool_whose_workers_never_finish_is_ended_with_a_message():

@@ -11,10 +11,10 @@ import time
 import pytest
 from click.testing import CliRunner
 
-from biotrack import interrupts
 from biotrack.cli import main
-from biotrack.outputs import staged_folder
 from biotrack.report import experiments
+from biotrack.runtime import interrupts
+from biotrack.runtime.outputs import staged_folder
 from conftest import COMPILE, cpu_seconds, wait_for_exit, wait_until_working
 
 
@@ -141,7 +141,7 @@ def test_an_interrupt_ends_the_worker_processes_and_the_pool_threads_at_once():
 
 _IN_C = """
 import hashlib, signal, sys
-from biotrack import interrupts
+from biotrack.runtime import interrupts
 if sys.argv[1] == "ignored":
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 guard = interrupts.ExitOnInterrupt("while testing")

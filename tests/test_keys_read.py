@@ -47,7 +47,7 @@ def test_a_latency_beyond_its_bound_or_the_run_is_refused_naming_it(latency, rul
 
 
 def test_the_memory_check_counts_the_commands_in_flight():
-    from biotrack import resources
+    from biotrack.runtime import resources
 
     sc = biotrack.load_scenario("line-4", {"plant.type": "limited", "plant.latency": 1000})
     base = biotrack.load_scenario("line-4", {"plant.type": "limited"})

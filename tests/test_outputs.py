@@ -13,9 +13,9 @@ import biotrack.report
 import biotrack.sim.simulation
 import biotrack.studies.compare
 import biotrack.studies.future_work
-from biotrack import outputs
 from biotrack.cli import main
-from biotrack.outputs import MARKER, OutputError, check_file, check_folder, staged_folder, write_text
+from biotrack.runtime import outputs
+from biotrack.runtime.outputs import MARKER, OutputError, check_file, check_folder, staged_folder, write_text
 
 
 @pytest.fixture

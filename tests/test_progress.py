@@ -4,7 +4,7 @@ done, the time spent compiling left out, "compiling" while kernels compile."""
 from rich.progress import Progress
 
 from biotrack import _jit
-from biotrack.progress import remaining_column
+from biotrack.runtime.progress import remaining_column
 
 
 def _bar(clock):

@@ -10,9 +10,9 @@ import pytest
 from click.testing import CliRunner
 
 import biotrack
-from biotrack import resources
 from biotrack.cli import main
-from biotrack.resources import ResourceError, check_memory, estimate
+from biotrack.runtime import resources
+from biotrack.runtime.resources import ResourceError, check_memory, estimate
 from biotrack.sim import simulate, simulate_metrics
 
 CASES = [

@@ -272,7 +272,7 @@ def _said_first_in_worker():
 def test_a_pool_says_once_for_all_its_processes():
     """The processes of ``run_in_processes`` and their parent share whether it was said: of three workers'
     first compiles, one says it, unless this process had already."""
-    from biotrack import interrupts
+    from biotrack.runtime import interrupts
 
     before = _jit.compile_notice.said.value
     said = []

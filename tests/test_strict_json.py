@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from biotrack import strict_json
 from biotrack.cli import main
+from biotrack.runtime import strict_json
 
 
 def _strict(text):

@@ -26,6 +26,13 @@ _WHERE = {
     "simulate_metrics": ".sim.simulation",
 }
 
+_MOVED = {
+    "interrupts": ".runtime.interrupts",
+    "resources": ".runtime.resources",
+}
+"""Modules that moved into a subpackage, by the name the README gave them (``biotrack.resources``): still
+resolved as attributes, with a DeprecationWarning naming the new one."""
+
 __all__ = ["Metrics", "Scenario", "SimResult", "StepStatus", "load_scenario", "replay", "shipped_scenarios", "simulate", "simulate_metrics", "Tracker", "__version__"]
 
 
@@ -33,6 +40,11 @@ def __getattr__(name):
     """A name of ``__all__``, or a module of the package (``biotrack.control``), imported as it is first used."""
     if name in _WHERE:
         value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+    elif name in _MOVED:
+        import warnings
+
+        warnings.warn(f"biotrack.{name} moved to biotrack{_MOVED[name]}", DeprecationWarning, stacklevel=2)
+        value = importlib.import_module(_MOVED[name], __name__)
     elif not name.startswith("__") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
         value = importlib.import_module(f"{__name__}.{name}")
     else:

@@ -38,7 +38,7 @@ from numba.core.registry import CPUDispatcher
 from numba.core.untyped_passes import InlineInlinables
 from numba.extending import intrinsic as _numba_intrinsic
 
-from . import interrupts
+from .runtime import interrupts
 
 _PACKAGE = Path(__file__).resolve().parent
 

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import click
 
-from . import interrupts
-from .resources import MAX_RUNS
+from .runtime import interrupts
+from .runtime.resources import MAX_RUNS
 from .scenario import DEFAULT_SEED, load_scenario, parse_value, shipped_scenarios
 
 _as_process = {"yes": False}
@@ -200,10 +200,10 @@ def run(scenario, runs, seed, settings, as_json, save, metrics_only, plot_to, an
     """Simulate SCENARIO (a shipped name or a TOML file) and print its metrics."""
     import numpy as np
 
-    from . import resources, strict_json
     from .analysis.metrics import MAY_BE_UNDEFINED
-    from .outputs import check_file
     from .report.console import compiling, metrics_table
+    from .runtime import resources, strict_json
+    from .runtime.outputs import check_file
     from .sim.simulation import simulate_metrics
 
     if metrics_only and (save or plot_to or animate_to):
@@ -312,7 +312,7 @@ def _save_animation(result, out, run_index, fps):
 def plot(source, settings, runs, seed, run_index, out, force):
     """Draw one run: (a) position, (b) angular and (c) linear velocity against the reference, with the
     measurements and the estimate where there are."""
-    from .outputs import check_file
+    from .runtime.outputs import check_file
 
     source, name = _source_of(source, settings)
     _check_run_index(source, runs, run_index)
@@ -337,7 +337,7 @@ def plot(source, settings, runs, seed, run_index, out, force):
 def animate(source, settings, runs, seed, run_index, fps, out, force):
     """Animate one run: the robot with its wheels, the reference ahead, the trail, the measurements, the
     estimate with its 95% ellipse, and v and ω as they are commanded."""
-    from .outputs import check_file
+    from .runtime.outputs import check_file
 
     source, name = _source_of(source, settings)
     _check_run_index(source, runs, run_index)
@@ -364,8 +364,8 @@ def animate(source, settings, runs, seed, run_index, fps, out, force):
 @_clean_errors
 def compare(suite, runs, seed, out, jobs, settings, no_figures, paths, conditions, controllers, filters, force):
     """Run SUITE (a shipped name or a TOML file): controllers x filters x scenarios x seeds, ranked."""
-    from .outputs import check_folder
     from .report.console import compiling
+    from .runtime.outputs import check_folder
     from .studies.compare import run_suite
 
     check_folder(out, "--out", "comparison", force)
@@ -405,8 +405,8 @@ def _ranks_table(result):
 @_clean_errors
 def reproduce(out, runs, seed, jobs, mrclam, force):
     """Rerun every experiment of the thesis and write the report (Markdown, HTML, figures, metrics)."""
-    from .outputs import check_folder
     from .report.console import run as run_report
+    from .runtime.outputs import check_folder
 
     check_folder(out, "--out", "report", force)
     report = run_report(out, runs, seed, workers=jobs, force=force, mrclam=mrclam)
@@ -424,8 +424,8 @@ def reproduce(out, runs, seed, jobs, mrclam, force):
 def future_work(runs, seed, settings, out, markdown, force):
     """Answer the thesis's two future-work claims (§5) by Monte Carlo: the adaptive UKF at Q = R = 1e-4,
     the SVSF under a 10% wheel-radius mismatch; prints tables and the answers."""
-    from .outputs import check_file, write_text
     from .report.console import compiling, future_work_tables
+    from .runtime.outputs import check_file, write_text
     from .studies.future_work import future_work as answer
     from .studies.future_work import to_markdown
 
@@ -471,11 +471,11 @@ def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robo
 
     With --tune OTHER, the settings are first chosen on OTHER (never on DATASET itself: the same folder is
     refused unless --tune-robots and --robot name robots apart), then DATASET is replayed with them."""
-    from . import strict_json
     from .data import mrclam
     from .data import replay as replays
-    from .outputs import check_file
     from .report.console import compiling, number, table
+    from .runtime import strict_json
+    from .runtime.outputs import check_file
 
     _check_figure_outputs(plot_to, animate_to, "--plot", "--animate")
     for path, option in ((plot_to, "--plot"), (animate_to, "--animate"), (save_settings, "--save-settings")):
@@ -501,7 +501,7 @@ def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robo
         tuned = _tune(data, numbers, tune_on, tune_robots, samples, kinds, base)
         groups = [dict(tuned.overrides)]
         if save_settings:
-            from .outputs import write_text
+            from .runtime.outputs import write_text
 
             write_text(save_settings, tuned.to_toml())
     with compiling():
@@ -684,7 +684,7 @@ def sweep_run(sweep_file, scheduler, workers, out, resume):
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
 
-    from .progress import remaining_column
+    from .runtime.progress import remaining_column
     from .studies.sweep import check_out, load_sweep, require_extra, run_sweep, sweep_name
 
     require_extra("distributed", "pyarrow")
@@ -770,10 +770,10 @@ def data_fetch(name, number, to, url, force):
 def identify_command(dataset, out, robots, path_name, bootstrap, seed, as_json, force):
     """Fit, from DATASET (a MRCLAM folder), how the robot answers its commands and what its camera's errors
     are, with intervals; print them and write them as a scenario (--out)."""
-    from . import strict_json
     from .data import mrclam
     from .data.identify import identify
-    from .outputs import check_file, write_text
+    from .runtime import strict_json
+    from .runtime.outputs import check_file, write_text
 
     if out:
         check_file(out, "--out", force)

@@ -10,8 +10,8 @@ gymnasium = require("gymnasium", "gym")
 
 from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
 
-from biotrack import resources  # noqa: E402
 from biotrack.gym import ID, TrackingEnv, TrackingVectorEnv  # noqa: E402
+from biotrack.runtime import resources  # noqa: E402
 
 TASK = {"overrides": {"T": 0.4}, "action": "direct", "max_error": 1.2}  # 40 steps; a robot driven away terminates sooner
 

@@ -193,7 +193,7 @@ class SimResult:
     def save(self, path):
         """Write to a compressed ``.npz`` file (the scenario travels along as TOML-ready JSON), whole or not
         at all: under a temporary name in the same folder, renamed over ``path`` when complete."""
-        from ..outputs import atomic_file
+        from ..runtime.outputs import atomic_file
 
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
         arrays.update({_SIGNAL + name: values for name, values in self.plant_signals.items()})
@@ -218,7 +218,7 @@ class SimResult:
 
     @classmethod
     def _load(cls, path, max_bytes):
-        from ..resources import available_memory
+        from ..runtime.resources import available_memory
 
         def fail(message):
             raise ResultFileError(f"{path}: not a sound biotrack result file: {message}")

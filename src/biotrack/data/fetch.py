@@ -23,7 +23,7 @@ import zipfile
 import zlib
 from pathlib import Path, PurePosixPath
 
-from ..progress import progress_bar
+from ..runtime.progress import progress_bar
 from . import mrclam
 
 URL = "http://asrl.utias.utoronto.ca/datasets/mrclam/MRCLAM_Dataset{n}.zip"

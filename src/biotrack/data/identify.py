@@ -648,7 +648,7 @@ def identify(dataset, robots=None, bootstrap=BOOTSTRAP, seed=SEED, progress=None
     """Fit the robot and its sensor from ``dataset`` (a ``mrclam.Dataset``), over the robots numbered
     in ``robots`` (None: all), with ``bootstrap`` block-bootstrap draws (0: no interval) from ``seed``.
     Returns an ``Identification``."""
-    from ..progress import progress_bar
+    from ..runtime.progress import progress_bar
 
     logs = dataset.robots if robots is None else [dataset.robot(n) for n in robots]
     if not logs:

@@ -15,11 +15,11 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .. import resources
 from ..checks import check_number
 from ..control.limits import MAX_SPEED, MAX_TURN_RATE
 from ..estimation import _pose_kernels as pose
 from ..noise.pcg64 import seed_words
+from ..runtime import resources
 from ..scenario import Scenario, load_scenario
 from ..sim import batch, cycle, kinds
 from . import compiled, render

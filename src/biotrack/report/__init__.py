@@ -98,11 +98,12 @@ def reproduce(out="biotrack-report", config=None, sections=None, progress=None, 
 
     ``out`` is checked before any work: it may be missing (its parent is created), empty or a previous
     biotrack report; a folder of other files is written into only with ``force``. The report is made in a
-    folder beside ``out`` that takes its place when complete (``biotrack.outputs.staged_folder``), so
+    folder beside ``out`` that takes its place when complete (``biotrack.runtime.outputs.staged_folder``), so
     ``out`` holds the previous complete report or this one, never a mix of both.
     """
-    from .. import __version__, interrupts
-    from ..outputs import check_folder, staged_folder
+    from .. import __version__
+    from ..runtime import interrupts
+    from ..runtime.outputs import check_folder, staged_folder
     from . import figures, render
 
     config = config or ReportConfig()

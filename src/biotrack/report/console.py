@@ -14,7 +14,7 @@ from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn
 from rich.table import Table
 from rich.text import Text
 
-from ..progress import remaining_column
+from ..runtime.progress import remaining_column
 from . import Progress as ProgressHooks
 
 # Rough cost of one simulation in units of one noise-free control step, for an even progress bar:

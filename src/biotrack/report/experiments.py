@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import interrupts
 from ..analysis.metrics import Metrics
 from ..robot import tracking_error
+from ..runtime import interrupts
 from ..scenario import load_scenario
 from ..sim.simulation import simulate
 

@@ -10,7 +10,7 @@ import io
 import json
 import re
 
-from .. import strict_json
+from ..runtime import strict_json
 from .document import Figure, Table, Text
 
 THESIS = ("*A novel tracking control of mobile robots based on bioinspired neural dynamics and unscented Kalman filter* "

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checks import check_number
-from ..outputs import atomic_path
+from ..runtime.outputs import atomic_path
 from .figures import Trace, _darker, _figure, colour, experiment_figure
 
 CHI2_2DOF_95 = 5.991464547107979

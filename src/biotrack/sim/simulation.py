@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import resources
 from ..analysis.metrics import Metrics
 from ..analysis.results import SimResult
 from ..control import check_controller
@@ -40,7 +39,8 @@ from ..plants import signals as plant_signals
 from ..plants.protocol import check_plant
 from ..plants.signals import FIRST as FIRST_SIGNAL
 from ..plants.signals import WHEEL_LEFT, WHEEL_RIGHT
-from ..progress import progress_bar
+from ..runtime import resources
+from ..runtime.progress import progress_bar
 from ..scenario import Scenario, load_scenario
 from ..sensors import Readings
 from ..sensors.odometry import LAG as ODO_LAG

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import interrupts
 from ..analysis.metrics import METRICS, UNITS, floor
 from ..control import check_controller
-from ..progress import progress_bar
+from ..runtime import interrupts
+from ..runtime.progress import progress_bar
 from ..scenario import DEFAULT_SEED, FilterConfig, Scenario, apply_overrides, load_scenario, read_document, shipped_names
 
 SUITE_KEYS = ("name", "description", "runs", "seed", "metrics", "rank_by", "headline", "filters", "common", "controller", "path", "condition")
@@ -426,9 +426,9 @@ class Comparison:
     def save(self, out, figures=True, force=False):
         """Write summary.csv, runs.csv, table.md and (optionally) the figures into folder ``out``; returns
         the paths. The files are made in a folder beside ``out`` that takes its place when complete
-        (``biotrack.outputs.staged_folder``): ``out`` holds the previous comparison or this one, never a
+        (``biotrack.runtime.outputs.staged_folder``): ``out`` holds the previous comparison or this one, never a
         mix. A folder that is not a previous comparison is written into only with ``force``."""
-        from ..outputs import check_folder, staged_folder
+        from ..runtime.outputs import check_folder, staged_folder
 
         out = Path(out)
         out.resolve().parent.mkdir(parents=True, exist_ok=True)

@@ -47,7 +47,7 @@ import numpy as np
 
 from .. import Metrics, __version__, load_scenario, simulate_metrics
 from ..analysis.metrics import MAY_BE_UNDEFINED, METRICS, PLANT_METRICS
-from ..resources import MAX_RUNS
+from ..runtime.resources import MAX_RUNS
 from ..scenario import Scenario, read_document, shipped_names
 
 SWEEP_KEYS = ("name", "description", "scenario", "runs", "seed", "chunk", "common", "grid", "random", "lhs")
@@ -356,7 +356,7 @@ MAX_POINTS = 10**7
 def check_size(source, scenarios, grid, sample, runs, chunk, available=None):
     """Refuse a sweep whose points or parts would not fit in the memory available (``resources``), before
     any point is built: its size is the scenarios x the grid's combinations x the sample's n."""
-    from ..resources import USABLE, _size, available_memory
+    from ..runtime.resources import USABLE, _size, available_memory
 
     sizes = [("scenario", scenarios)] + [(f"grid.{k}", len(v)) for k, v in grid.items()] + ([(f"{sample[0]}.n", sample[1])] if sample else [])
     points = math.prod(n for _, n in sizes)
@@ -835,7 +835,7 @@ def check_out(out, resume=False, option="--out"):
     """Refuse an output folder before any work: a file, a folder whose parent is missing, a folder that
     cannot be written (tried, so that a read-only disk is caught for any user), or a folder that holds
     something else than a sweep (or a sweep without ``resume``). Returns the path."""
-    from ..outputs import OutputError
+    from ..runtime.outputs import OutputError
 
     out = Path(out)
     if out.exists() and not out.is_dir():

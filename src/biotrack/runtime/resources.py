@@ -80,7 +80,7 @@ def history_bytes(scenario, controller=None):
 
 
 def _compiled(scenario, controller, filt, plant):
-    from .sim import cycle
+    from ..sim import cycle
 
     return cycle.compiled_path(controller, filt, scenario.plant if plant is None else plant)
 

@@ -35,7 +35,7 @@ def remaining_column():
     from rich.progress import ProgressColumn
     from rich.text import Text
 
-    from . import _jit
+    from .. import _jit
 
     class Remaining(ProgressColumn):
         max_refresh = 0.5

@@ -152,7 +152,7 @@ class ExitOnInterrupt:
 
 def _start_worker(compile_said):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from . import _jit
+    from .. import _jit
 
     _jit.share_compile_notice(compile_said)  # the pool says once that kernels compile, not each worker
 
@@ -207,7 +207,7 @@ def run_in_processes(fn, argsets, workers, on_done, context="spawn", stall=None)
     included, the queued calls are cancelled and the workers ended before it propagates. Every wait is
     bounded: ``stall`` seconds (``STALL_SECONDS``) with no call finishing ends the workers with a
     ``WorkersStalled`` that says so; once all are done, a worker that does not exit is ended."""
-    from . import _jit
+    from .. import _jit
 
     stall = STALL_SECONDS if stall is None else stall
     mp_context = multiprocessing.get_context(context)  # context None: the platform's default
