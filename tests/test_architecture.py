@@ -1,4 +1,4 @@
-"""The package's shape: no import circle, and no compiled path that dispatches on a component's type."""
+"""The package's shape: no import circle, at most 10 modules at its top, and no compiled path that dispatches on a component's type."""
 
 import ast
 from pathlib import Path
@@ -119,6 +119,17 @@ def test_no_import_circle_counting_the_imports_inside_functions_but_those_allowe
     circles = _circles({name: _imports(name, path, modules, inside_functions=True) for name, path in modules.items()})
     left = [c for c in circles if frozenset(c) not in ALLOWED_CIRCLES]
     assert not left, "import circles (imports inside functions counted): " + "; ".join(" -> ".join(c) for c in left)
+
+
+MAX_TOP_LEVEL_MODULES = 10
+"""Modules at the top of the package (``__init__.py`` and ``__main__.py`` counted): the rest live in the
+subpackage that says what they are (issue 25)."""
+
+
+def test_at_most_ten_modules_at_the_top_of_the_package():
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(top) <= MAX_TOP_LEVEL_MODULES, (f"{len(top)} modules at the top of the package, at most {MAX_TOP_LEVEL_MODULES}: "
+                                               f"{', '.join(top)}; move one into the subpackage it belongs to")
 
 
 def test_no_compiled_path_dispatches_on_type_or_reads_private_attributes():

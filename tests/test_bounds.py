@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import biotrack
-from biotrack.bounds import BOUNDS
+from biotrack.scenario.bounds import BOUNDS
 from biotrack.sim import simulate
 
 # what each key needs to be read at all (its controller, filter or reference), on a short horizon
@@ -82,7 +82,7 @@ def _load(key, value):
     ],
 )
 def test_values_that_overflowed_a_law_are_refused_with_the_key_and_the_rule(key, value, context):
-    with pytest.raises(ValueError, match=rf"^scenario 'line-noise': {re.escape(key)} must be (at most|between) .*biotrack\.bounds"):
+    with pytest.raises(ValueError, match=rf"^scenario 'line-noise': {re.escape(key)} must be (at most|between) .*biotrack\.scenario\.bounds"):
         biotrack.load_scenario("line-noise", {**context, key: value})
 
 
@@ -98,7 +98,7 @@ def test_a_scenario_at_the_edge_of_each_bound_runs_finite(key):
         try:
             sc = _load(key, edge)
         except ValueError as exc:  # another key's rule (a sign, a relation) may refuse the edge: never this bound
-            assert "biotrack.bounds" not in str(exc), (key, edge, exc)
+            assert "biotrack.scenario.bounds" not in str(exc), (key, edge, exc)
             continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # covariance repairs are allowed at the edges; NaN is not

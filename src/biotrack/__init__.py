@@ -27,10 +27,12 @@ _WHERE = {
 }
 
 _MOVED = {
+    "bounds": ".scenario.bounds",
     "interrupts": ".runtime.interrupts",
+    "presets": ".scenario.presets",
     "resources": ".runtime.resources",
 }
-"""Modules that moved into a subpackage, by the name the README gave them (``biotrack.resources``): still
+"""Modules that moved into a subpackage, by the name the docs gave them (``biotrack.bounds``): still
 resolved as attributes, with a DeprecationWarning naming the new one."""
 
 __all__ = ["Metrics", "Scenario", "SimResult", "StepStatus", "load_scenario", "replay", "shipped_scenarios", "simulate", "simulate_metrics", "Tracker", "__version__"]

@@ -7,8 +7,8 @@ import pytest
 
 import biotrack
 from biotrack.plants.config import KEYS
-from biotrack.presets import PRESETS
 from biotrack.scenario import Scenario
+from biotrack.scenario.presets import PRESETS
 
 DOC = (Path(__file__).parents[2] / "docs" / "robots.md").read_text()
 

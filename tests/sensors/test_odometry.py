@@ -19,7 +19,7 @@ def _object_twin(component):
 
 
 def test_the_odometry_is_the_executed_motion_lagged_scaled_and_noisy():
-    p = biotrack.scenario.OdometryConfig(scale=(1.1, 0.8), lag=0.03, noise=(4e-4, 1e-4)).params(0.01, 0.05, 0.3)
+    p = odometry.OdometryConfig(scale=(1.1, 0.8), lag=0.03, noise=(4e-4, 1e-4)).params(0.01, 0.05, 0.3)
     runs, steps = 4000, 6
     gens = np.array([run_state(seed_words(0), i, odometry.STREAM) for i in range(runs)], dtype=np.uint64)
     ring = np.zeros((2 * 3 + 2, runs))

@@ -71,7 +71,7 @@ def test_a_bad_command_is_never_executed_the_robot_stops_and_the_warning_says_wh
 def test_the_compiled_loop_stops_the_robot_too():
     """Huge gains make the built-in law's command absurd at step 1: the compiled loop stops the robot as the objects do."""
     sc = biotrack.load_scenario("line-4", {"T": 1.0})
-    ctrl = SlidingMode(K_X=1e8)  # beyond what a scenario file may give (biotrack.bounds): an object of one's own
+    ctrl = SlidingMode(K_X=1e8)  # beyond what a scenario file may give (biotrack.scenario.bounds): an object of one's own
     with pytest.warns(RobotStoppedWarning, match="controller SlidingMode"):
         compiled = biotrack.simulate(sc, controller=ctrl)
     twin = type("OwnSlidingMode", (type(ctrl),), {})(**{x.name: getattr(ctrl, x.name) for x in dataclasses.fields(ctrl)})

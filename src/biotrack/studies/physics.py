@@ -2,7 +2,7 @@
 
 The thesis argues (§4.2, Figs 4.7-4.8) that backstepping's speed jump at t = 0 asks the motors for a
 torque they do not have, and the bioinspired law does not. This study puts both laws on robots with
-limits (``biotrack.presets``, and the thesis's own geometry with an assumed motor) and on the plants
+limits (``biotrack.scenario.presets``, and the thesis's own geometry with an assumed motor) and on the plants
 that have them (``limited``, ``dynamic``, ``mujoco`` when installed), and measures:
 
 - the demand: the largest wheel speed the commands ask for (the command through the nominal geometry,
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..plants.config import KEYS
-from ..presets import PRESETS
 from ..scenario import load_scenario
+from ..scenario.presets import PRESETS
 
 SCENARIOS = ("circle-1", "circle-1.5", "circle-start", "line-4")
 CONTROLLERS = ("backstepping", "bioinspired")

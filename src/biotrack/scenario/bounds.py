@@ -150,7 +150,7 @@ def check(key, value, bound=None):
     bound = BOUNDS[key] if bound is None else bound
     for x in _numbers(value):
         if math.isfinite(x) and not bound.holds(x):
-            raise ValueError(f"{key} must be {bound.rule()} ({bound.what}; see biotrack.bounds), got {value!r}")
+            raise ValueError(f"{key} must be {bound.rule()} ({bound.what}; see biotrack.scenario.bounds), got {value!r}")
 
 
 def check_scenario(scenario):

@@ -6,7 +6,7 @@ confirmed says so. Keys given in the scenario win over the preset's. A plant key
 plant that uses it (``plants.config.KEYS``).
 """
 
-from .plants.config import KEYS
+from ..plants.config import KEYS
 
 _TB3 = "https://github.com/ROBOTIS-GIT/turtlebot3 (tag 2.3.6)"
 _TB3_SPEC = "https://emanual.robotis.com/docs/en/platform/turtlebot3/features/ (specification table)"

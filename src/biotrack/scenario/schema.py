@@ -20,11 +20,10 @@ from typing import Any, ClassVar, NewType
 import numpy as np
 import tomli_w
 
-from . import bounds, presets
-from .checks import check_number, check_positive
-from .control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
-from .control.limits import CommandLimits
-from .estimation import (
+from ..checks import check_number, check_positive
+from ..control import MPC, Backstepping, Bioinspired, FeedbackLinearization, SlidingMode
+from ..control.limits import CommandLimits
+from ..estimation import (
     ON_BAD_COVARIANCE,
     AdaptiveUKF,
     ExtendedKalmanFilter,
@@ -39,16 +38,17 @@ from .estimation import (
     particle,
     svsf,
 )
-from .estimation.models import sensor_models
-from .geometry import wrap_angle
-from .plants.config import PlantConfig
-from .plants.drivetrain import Body
-from .plants.faults import FaultsConfig
-from .plants.kinematic import Disturbance, KinematicPlant
-from .references import REFERENCE_TYPES, Reference
-from .robot import DifferentialDrive
-from .sensors import SensorConfig
-from .sensors.odometry import OdometryConfig
+from ..estimation.models import sensor_models
+from ..geometry import wrap_angle
+from ..plants.config import PlantConfig
+from ..plants.drivetrain import Body
+from ..plants.faults import FaultsConfig
+from ..plants.kinematic import Disturbance, KinematicPlant
+from ..references import REFERENCE_TYPES, Reference
+from ..robot import DifferentialDrive
+from ..sensors import SensorConfig
+from ..sensors.odometry import OdometryConfig
+from . import bounds, presets
 
 Number = float
 MAX_STEPS = 10**9
@@ -333,7 +333,7 @@ class RobotConfig:
 
     The thesis gives no mass: the defaults are a 4 kg robot of its geometry (a 0.3 m square box's yaw
     inertia, m (0.3^2 + 0.3^2) / 12 = 0.06 kg m^2; a 0.2 kg disc wheel, 2.5e-4 kg m^2). ``preset`` names
-    a real robot (``biotrack.presets``) whose published numbers fill every key not given; ``max_speed``
+    a real robot (``biotrack.scenario.presets``) whose published numbers fill every key not given; ``max_speed``
     (m/s) is the speed its maker publishes (None: not known), which studies scale their references to.
     """
 
