@@ -164,6 +164,26 @@ def test_the_files_left_out_of_the_cache_key_are_none_that_compiled_code_depends
     assert left_out.isdisjoint(seen), sorted(left_out & seen)
 
 
+@pytest.mark.parametrize("first", ["call", "function"])
+def test_a_kernel_called_from_python_and_passed_as_a_function_is_one_entry_of_the_cache(tmp_path, first):
+    """Called from Python, or passed to a kernel as a first-class function (numba compiles the latter for the
+    whole signature): whichever use comes first, the other finds the kernel cached, in another process."""
+    uses = {"call": "h(np.zeros(3), np.zeros(0))", "function": "h.get_compile_result(MEASUREMENT_FN.signature)"}
+    code = ("import json, sys, numpy as np\n"
+            "from biotrack._jit import MEASUREMENT_FN\n"
+            "from biotrack.estimation.models import pose_measurement as h\n"
+            f"exec({uses!r}[sys.argv[1]])\n"
+            "print(json.dumps(sum(h.stats.cache_misses.values())))")
+    env = {**os.environ, **COMPILE, "NUMBA_CACHE_DIR": str(tmp_path)}
+
+    def misses(use):
+        out = subprocess.run([sys.executable, "-c", code, use], capture_output=True, text=True, check=True, env=env).stdout
+        return json.loads(out.strip().splitlines()[-1])
+
+    other = "function" if first == "call" else "call"
+    assert misses(first) == 1 and misses(other) == 0
+
+
 def test_the_folders_of_old_source_states_are_removed_in_time(tmp_path):
     """Beyond the ``KEEP_CACHES`` most recently used, folders unused for a day go; the current one stays and
     is marked as used; folders of other states used recently, and anything not a kernel folder, stay."""

@@ -433,6 +433,16 @@ class _OneTypePerConstant(CPUDispatcher):
     def get_call_template(self, args, kws):
         return super().get_call_template(tuple(types.unliteral(a) for a in args), {k: types.unliteral(t) for k, t in kws.items()})
 
+    def get_compile_result(self, sig):
+        """The kernel for ``sig``'s arguments as a call from Python compiles (or loads) it, then checked
+        against ``sig``'s return type. (numba compiles a kernel passed as a first-class function for the
+        whole signature, an entry of the disk cache apart from the call's: which of the two a process
+        compiled would depend on which use came first, and a kernel cached for one would compile for the
+        other.)"""
+        if tuple(sig.args) not in self.overloads and self._can_compile:
+            self.compile(tuple(sig.args))
+        return super().get_compile_result(sig)
+
 
 def _compiler(**options):
     """``numba.njit(cache=True, **options)`` with ``_OneTypePerConstant`` as its dispatcher."""
