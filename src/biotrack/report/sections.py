@@ -412,7 +412,9 @@ def _claim3(results, config):
             f"fig-{fig}", f"Fig. {fig}: {path}, Q = 1e-6, R = {sci(R)}, bioinspired controller, run 0 of {pair['ukf'].runs}: the loop "
             "without a filter (the controller sees raw measurements, the wide line) and the loop with the UKF drawn on it. The "
             "close-up adds the UKF loop's measurements (grey dots) and its estimate (dotted); (d) shows each loop's distance to "
-            "the reference, (e) the UKF's estimate against the raw measurement, both against the true position. "
+            "the reference, (e) the UKF's estimate against the raw measurement, both against the true position (the same R on "
+            "another path gives the same picture: the measurement's errors are the same draws, run i of every setting sharing "
+            "them, and the estimate's error hardly depends on the path). "
             f"Estimate/measurement RMSE ratio {n['position_ratio']['mean']:.3f} over the runs.",
             _noise_figure(f"Fig. {fig}: {path}, Q = 1e-6, R = {sci(R)}, without filter and with UKF", pair, scenario)))
     upper = lambda s: s["ci95"][1]  # noqa: E731
