@@ -87,9 +87,9 @@ def _contents(folder):
                                                       (10.0, 1, True, signal.SIGINT), (8.0, 2, True, signal.SIGINT),
                                                       (6.0, 1, False, signal.SIGTERM), (8.0, 2, False, signal.SIGTERM)])
 def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp_path, work, jobs, group, sig):
-    """Interrupted after ``work`` seconds of CPU (compiling or simulating, whatever the load) once the command
-    has begun (its first line on stderr), it ends at once: less than a second of work after the interrupt
-    (CPU time, which load does not stretch; the simulations left would take minutes), within 30 s of wall.
+    """Interrupted after ``work`` seconds of CPU (loading, compiling or simulating, whatever the load), it ends
+    at once: less than a second of work after the interrupt (CPU time, which load does not stretch; the
+    simulations left would take minutes), within 30 s of wall.
     SIGTERM (a service manager's, ``kill``'s) stops it the same way, with exit code 143: it left the
     staged report behind when it ended the process at once."""
     out = tmp_path / "report"
@@ -99,7 +99,7 @@ def test_ctrl_c_during_reproduce_exits_130_at_once_and_leaves_the_old_report(tmp
     with open(logs / "stdout", "w") as stdout, open(logs / "stderr", "w") as stderr:
         proc = subprocess.Popen([sys.executable, "-m", "biotrack", "reproduce", "--runs", "3", "--jobs", str(jobs), "--out", str(out)],
                                 stdout=stdout, stderr=stderr, start_new_session=True, cwd=tmp_path)
-    if not wait_until_working(proc, work, started=lambda: (logs / "stderr").stat().st_size > 0):
+    if not wait_until_working(proc, work):  # (its stderr says nothing until the end where no kernel compiles)
         pytest.fail("reproduce ended before the interrupt: " + (logs / "stderr").read_text()[-2000:])
     at_interrupt = cpu_seconds(proc.pid)
     if group:  # as a terminal does: the whole process group, workers included
