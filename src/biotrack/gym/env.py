@@ -39,12 +39,6 @@ RENDER_MODES = ("human", "rgb_array")
 AUTORESET_MODES = tuple(AutoresetMode)
 
 
-def _positive(name, value):
-    return check_number(name, value, above=0)
-
-
-def _nonnegative(name, value):
-    return check_number(name, value, at_least=0)
 
 
 def _seed(name, value):
@@ -80,15 +74,15 @@ class _Robots:
                              "cycle; the environment runs the compiled cycle only (controllers other than mpc, filters none, ekf or ukf)")
         if isinstance(residual_scale, (str, bytes)) or not isinstance(residual_scale, Sequence) or len(residual_scale) != 2:
             raise ValueError(f"residual_scale must be two numbers (dv in m/s, dw in rad/s at an action of 1), got {residual_scale!r}")
-        scale_residual = [_positive(f"residual_scale[{i}]", s) for i, s in enumerate(residual_scale)]
-        v_max = _positive("v_max", (sc.limits.v_max or DEFAULT_SPEED) if v_max is None else v_max)
-        w_max = _positive("w_max", (sc.limits.w_max or DEFAULT_TURN_RATE) if w_max is None else w_max)
+        scale_residual = [check_number(f"residual_scale[{i}]", s, above=0) for i, s in enumerate(residual_scale)]
+        v_max = check_number("v_max", (sc.limits.v_max or DEFAULT_SPEED) if v_max is None else v_max, above=0)
+        w_max = check_number("w_max", (sc.limits.w_max or DEFAULT_TURN_RATE) if w_max is None else w_max, above=0)
         for name, value, bound, unit in (("v_max", v_max, MAX_SPEED, "m/s"), ("w_max", w_max, MAX_TURN_RATE, "rad/s")):
             if value > bound:
                 raise ValueError(f"{name} must be at most {bound:g} {unit} (a command beyond it is never sent), got {value:g}")
-        weights = [_nonnegative(name, value) for name, value in
+        weights = [check_number(name, value, at_least=0) for name, value in
                    (("position_weight", position_weight), ("heading_weight", heading_weight), ("command_weight", command_weight))]
-        max_error = _positive("max_error", max_error)
+        max_error = check_number("max_error", max_error, above=0)
         worst = {"position_weight * max_error^2": weights[0] * max_error * max_error, "heading_weight * pi^2": weights[1] * math.pi**2,
                  "command_weight * ((2 MAX_SPEED)^2 + (2 MAX_TURN_RATE)^2)": weights[2] * 4 * (MAX_SPEED**2 + MAX_TURN_RATE**2)}
         for term, value in worst.items():  # each term of the reward at its bound (a command changes by at most twice its limit)
