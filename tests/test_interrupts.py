@@ -235,3 +235,18 @@ def test_ctrl_c_while_the_command_line_loads_is_the_commands_own_end():
             "main()\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 130 and done.stderr == "interrupted\n", done.stderr
+
+
+def test_ctrl_c_while_click_parses_the_command_line_is_the_commands_own_end():
+    """Between the imports and the command's own handler, click parses the command line; Ctrl-C there ended
+    with click's "Aborted!" and exit 1 (a random-moment Ctrl-C found it). The interrupt is raised as click
+    makes the command's context."""
+    code = ("import sys, click\n"
+            "def stop(*args, **kwargs):\n"
+            "    raise KeyboardInterrupt\n"
+            "click.Context.__init__ = stop\n"
+            "sys.argv = ['biotrack', 'list']\n"
+            "from biotrack.__main__ import main\n"
+            "main()\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130 and done.stderr.strip() == "interrupted", done.stderr

@@ -155,9 +155,16 @@ def entry():
     ``_clean_errors`` does not wrap)."""
     _as_process["yes"] = True
     try:
-        main()
+        code = main.main(standalone_mode=False)
+    except click.exceptions.Abort:  # Ctrl-C before the command's own handler (click's parsing): the same end
+        click.echo("interrupted", err=True)
+        code = 130
+    except click.ClickException as exc:
+        exc.show()
+        code = exc.exit_code
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 @main.command("list")
