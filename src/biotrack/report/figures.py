@@ -82,6 +82,35 @@ def _legend_below(fig, axes, ncol=4):
     fig.legend(handles, labels, loc="outside lower center", ncol=min(ncol, len(labels)), frameon=False)
 
 
+def label_points(ax, points, labels, avoid=(), fontsize=6, color="C3"):
+    """Label each of ``points`` ((x, y) in data coordinates) with its text, no label covering another, a
+    labelled point or one of ``avoid``: each takes the first free place on rings of growing distance
+    around its point, a thin line to its point once it stands off, on a pale ground that keeps it legible
+    over a line. Call it once the axes' limits and scales are set."""
+    fig = ax.figure
+    fig.draw_without_rendering()  # the layout as it will be drawn: data to pixels
+    px = fig.dpi / 72  # pixels a point
+    xy = ax.transData.transform(np.asarray(points, dtype=float).reshape(-1, 2))
+    others = ax.transData.transform(np.asarray(avoid, dtype=float).reshape(-1, 2))
+    h = fontsize * 1.2 * px
+    taken = [(x - 3 * px, y - 3 * px, x + 3 * px, y + 3 * px) for x, y in [*xy, *others]]  # the markers
+    for (x, y), text in zip(xy, labels):
+        w = 0.7 * fontsize * len(text) * px
+        for ring in range(12):
+            r = (3 + 6 * ring) * px
+            spots = [(r, r), (r, -r - h), (-r - w, r), (-r - w, -r - h), (r, -h / 2), (-r - w, -h / 2), (-w / 2, r), (-w / 2, -r - h)]
+            free = [(dx, dy) for dx, dy in spots
+                    if not any(x + dx < b[2] and b[0] < x + dx + w and y + dy < b[3] and b[1] < y + dy + h for b in taken)]
+            if free:
+                break
+        dx, dy = free[0] if free else spots[0]
+        taken.append((x + dx, y + dy, x + dx + w, y + dy + h))
+        ax.annotate(text, ax.transData.inverted().transform((x, y)), xytext=(dx / px, dy / px), textcoords="offset points",
+                    ha="left", va="bottom", fontsize=fontsize, color=color, annotation_clip=False,
+                    bbox=dict(boxstyle="square,pad=0.05", fc="white", ec="none", alpha=0.75),
+                    arrowprops=dict(arrowstyle="-", lw=0.4, color=color, shrinkA=0, shrinkB=2) if ring else None)
+
+
 def _widths(traces):
     """Line widths, the first trace widest: a later trace drawn on an earlier one leaves it visible as a
     halo where the two coincide (two loops that command the same speed)."""

@@ -1305,6 +1305,7 @@ def _pareto_figure(summary, path):
     from matplotlib.figure import Figure
 
     from ..analysis.metrics import UNITS
+    from ..report.figures import label_points
 
     scenarios = summary.manifest["scenarios"]
     x_name, y_name = PARETO
@@ -1315,13 +1316,13 @@ def _pareto_figure(summary, path):
         front = summary.pareto[summary.pareto.scenario == scenario]
         ax.scatter(table[x_name], table[y_name], s=10, color="0.6", label=f"all {len(table)} points")
         ax.plot(front[x_name], front[y_name], "o-", color="C3", ms=4, lw=1, drawstyle="steps-post", label=f"Pareto front ({len(front)})")
-        for _, r in front.iterrows() if len(front) <= 20 else ():
-            ax.annotate(str(int(r.point)), (r[x_name], r[y_name]), textcoords="offset points", xytext=(3, 3), fontsize=6, color="C3")
         ax.set_xlabel(f"{x_name} ({UNITS[x_name]})")
         ax.set_ylabel(f"{y_name} ({UNITS[y_name]})")
         ax.set_yscale("log")
         ax.set_title(scenario, fontsize=10)
         ax.legend(fontsize=7)
+        if len(front) <= 20:
+            label_points(ax, front[[x_name, y_name]].to_numpy(), [str(int(p)) for p in front.point], avoid=table[[x_name, y_name]].to_numpy())
     fig.suptitle(f"{summary.manifest['name']}: point means over {summary.manifest['runs']} runs", fontsize=10)
     fig.savefig(path, dpi=110)
 
