@@ -65,6 +65,28 @@ def test_a_gif_has_a_frame_per_step_of_1_over_fps_and_is_written_whole(noisy, tm
         run_figures.animate_run(short, tmp_path / "x.gif", fps=0)
 
 
+def test_the_close_up_follows_the_robot_where_the_map_is_empty_and_holds_its_estimate(noisy):
+    """The estimate and its 95% ellipse are millimetres across, inside the 0.3 m robot on the map: an inset
+    follows the robot at a width that holds the run's errors, in the corner the paths leave free."""
+    from biotrack.report.figures import _figure
+
+    run = 0
+    pose, est, P, z = noisy.true_pose[run], noisy.estimate[run], noisy.covariance[run], noisy.measurement[run]
+    half = run_figures.close_up_half_width(pose, est, P, z)
+    error = np.hypot(*(est[:, :2] - pose[:, :2]).T)
+    assert np.median(error) < half / 3 and np.mean(error < half) > 0.95
+    assert half < 0.3  # smaller than the robot it would vanish in
+    fig = _figure(6, 4)
+    ax = fig.subplots()
+    line = np.column_stack([np.linspace(0, 10, 50), np.full(50, 3.0)])  # a line across the top half of the map
+    ax.plot(*line.T)
+    ax.update_datalim([[0, 0], [10, 4.2]])
+    close = run_figures.CloseUp(ax, "#1f77b4", half, line, measurements=True)
+    assert close.ax.get_position().y0 < ax.get_position().y0 + 0.1 * ax.get_position().height  # a bottom corner
+    close.update(pose[:10], pose[9], est[9], P[9, :2, :2], z[:10])
+    assert np.allclose(np.mean(close.ax.get_xlim()), pose[9, 0]) and np.allclose(np.diff(close.ax.get_ylim()), 2 * half)
+
+
 def test_an_mp4_through_the_ffmpeg_of_the_anim_extra(noisy, tmp_path):
     imageio_ffmpeg = require("imageio_ffmpeg")
     path = noisy.animate(tmp_path / "circle.mp4", run=1, fps=10)

@@ -7,6 +7,7 @@ biotrack figure (``figures.colour``).
 """
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from .figures import _figure, colour
 
@@ -48,6 +49,7 @@ def metric_figure(comparison):
             ax.set_title(f"{path}, {condition}", fontsize=9)
             ax.set_xlabel(f"{key} ({UNITS[key]})", fontsize=8)
             ax.tick_params(axis="x", labelsize=7)
+            ax.xaxis.set_major_locator(MaxNLocator(4))  # a narrow panel's many ticks ran into each other
             ax.grid(alpha=0.3, axis="x")
     what = f"mean and 95% interval over {c.runs} runs" if c.runs > 1 else "one run, no interval"
     fig.suptitle(f"{s.name}: {key}, {what}", fontsize=11)
@@ -73,7 +75,7 @@ def ranks_figure(comparison):
             ax.text(col, r, f"{value:.0f}", ha="center", va="center", fontsize=7, color="w" if value > np.nanmax(grid) / 2 else "k")
     ax.set_xticks(range(len(scenarios)), scenarios, rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(len(pairs)), [f"{a} / {b}" for a, b in pairs], fontsize=7)
-    fig.colorbar(im, ax=ax, label=f"rank by {s.rank_by} (1 = best)")
+    fig.colorbar(im, ax=ax, label=f"rank by {s.rank_by} (1 = best)", ticks=MaxNLocator(integer=True))
     ax.set_title(f"{s.name}: rank per scenario", fontsize=11)
     return fig
 

@@ -241,12 +241,14 @@ class RobotOnMap:
         ax.plot(reference[:, 0], reference[:, 1], "k--", lw=0.8, alpha=0.5, label="reference path")
         self.trail, = ax.plot([], [], color=colour, lw=1.4, label="robot's trail")
         self.target, = ax.plot([], [], "o", color="k", ms=6, mfc="none", mew=1.5, label="reference P_d(t)")
-        self.measurements = ax.plot([], [], ".", color="0.45", ms=3, label="measurements (last 1 s)")[0] if measurements else None
+        self.measurements = ax.plot([], [], ".", color="0.55", ms=2, alpha=0.6, zorder=1, label="measurements (last 1 s)")[0] if measurements else None
         self.estimate = ax.plot([], [], "+", color=_darker(colour), ms=9, mew=1.6, label="estimate")[0] if estimate else None
         self.ellipse = ax.plot([], [], color=_darker(colour), lw=1.0, label="95% ellipse of the estimate")[0] if estimate else None
         self.parts = [ax.plot([], [], color=colour, lw=lw)[0] for lw in (1.5, 3.0, 3.0, 1.5)]
         self.parts[0].set_label(f"robot (track {track_width:g} m, wheel radius {wheel_radius:g} m)")
-        self.artists = [self.trail, self.target, *self.parts] + [a for a in (self.measurements, self.estimate, self.ellipse) if a is not None]
+        # drawn in this order (blitting draws what moves in list order): the measurements under the trail
+        self.artists = [a for a in (self.measurements,) if a is not None] + [self.trail, self.target, *self.parts] + [
+            a for a in (self.estimate, self.ellipse) if a is not None]
 
     def update(self, trail, pose, target, estimate=None, covariance=None, measurements=None):
         """The robot at ``pose`` (x, y, theta) after its ``trail`` (positions so far, (k, >= 2)), the
@@ -263,6 +265,67 @@ class RobotOnMap:
             if covariance is not None and np.all(np.isfinite(covariance)):
                 ring = _ellipse(np.asarray(estimate[:2]), covariance)
                 self.ellipse.set_data(ring[:, 0], ring[:, 1])
+
+
+class CloseUp:
+    """An inset of the map ``ax`` that follows the robot, ``2 * half`` metres wide: the true position, its
+    last second of trail, the measurements, and the estimate with its 95% ellipse, which are millimetres
+    to centimetres across and vanish inside the to-scale robot of the map. Its limits move with the robot,
+    so it has no ticks: its title says its width."""
+
+    CORNERS = ((0.64, 0.56), (0.64, 0.04), (0.02, 0.04), (0.02, 0.56))
+    SIZE = 0.34
+
+    def __init__(self, ax, colour, half, path, estimate=True, measurements=False):
+        """``path``: the points (x, y) the map shows moving (the reference, the robot's path); the inset
+        takes the corner of the map that covers the fewest of them."""
+        self.half = half
+        ax.figure.draw_without_rendering()  # the map's final limits
+        at = ax.transAxes.inverted().transform(ax.transData.transform(np.asarray(path)[:, :2]))
+        covered = [np.sum(np.all((at >= c) & (at <= np.add(c, self.SIZE)), axis=1)) for c in self.CORNERS]
+        self.ax = ax.inset_axes([*self.CORNERS[int(np.argmin(covered))], self.SIZE, self.SIZE])
+        self.ax.set_xticks([])
+        self.ax.set_yticks([])
+        self.ax.set_aspect("equal", adjustable="box")
+        self.ax.set_title(f"close-up on the robot, {_width(2 * half)} wide", fontsize=7, pad=2)
+        dark = _darker(colour)
+        self.measurements = self.ax.plot([], [], ".", color="0.55", ms=3, alpha=0.7)[0] if measurements else None
+        self.trail, = self.ax.plot([], [], color=colour, lw=1.4)
+        self.robot, = self.ax.plot([], [], "o", color=colour, ms=4)
+        self.estimate = self.ax.plot([], [], "+", color=dark, ms=10, mew=1.6)[0] if estimate else None
+        self.ellipse = self.ax.plot([], [], color=dark, lw=1.0)[0] if estimate else None
+        self.artists = [a for a in (self.measurements, self.trail, self.robot, self.estimate, self.ellipse) if a is not None]
+
+    def update(self, trail, pose, estimate=None, covariance=None, measurements=None):
+        x, y = pose[0], pose[1]
+        self.ax.set_xlim(x - self.half, x + self.half)
+        self.ax.set_ylim(y - self.half, y + self.half)
+        self.trail.set_data(trail[:, 0], trail[:, 1])
+        self.robot.set_data([x], [y])
+        if self.measurements is not None and measurements is not None:
+            self.measurements.set_data(measurements[:, 0], measurements[:, 1])
+        if self.estimate is not None and estimate is not None:
+            self.estimate.set_data([estimate[0]], [estimate[1]])
+            if covariance is not None and np.all(np.isfinite(covariance)):
+                ring = _ellipse(np.asarray(estimate[:2]), covariance)
+                self.ellipse.set_data(ring[:, 0], ring[:, 1])
+
+
+def close_up_half_width(pose, estimate=None, covariance=None, measurement=None):
+    """The half width (m) of a close-up that holds the run's typical estimate error, 95% ellipse and
+    measurement spread: three times the largest of their medians over the run, at least 5 mm."""
+    spreads = [0.005 / 3]
+    if estimate is not None:
+        spreads.append(np.nanmedian(np.hypot(*(estimate[:, :2] - pose[:, :2]).T)))
+    if covariance is not None:
+        spreads.append(np.sqrt(CHI2_2DOF_95 * np.nanmedian(np.linalg.eigvalsh(covariance[:, :2, :2])[:, -1])))
+    if measurement is not None:
+        spreads.append(np.nanmedian(np.hypot(*(measurement[:, :2] - pose[: len(measurement), :2]).T)))
+    return 3 * max(s for s in spreads if np.isfinite(s))
+
+
+def _width(metres):
+    return f"{metres * 100:.3g} cm" if metres < 1 else f"{metres:.3g} m"
 
 
 def check_animation_options(fps, speed):
@@ -348,6 +411,11 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
         last_sample = np.maximum.accumulate(np.where(read.any(axis=1), np.arange(t.size), -1))
         ax.plot(*marks.T, "^", color="tab:orange", mec="k", ms=8, ls="none", label="landmarks")
         sight = ax.add_collection(LineCollection([], colors="tab:orange", linewidths=0.9, label="the last reading's lines of sight"))
+    close = None
+    if filtered or noisy:
+        half = close_up_half_width(pose, est if filtered else None, P if filtered else None, z if noisy else None)
+        if half < D:  # what it shows would be lost inside the robot's footprint on the map
+            close = CloseUp(ax, c, half, np.vstack([ref[:, :2], pose[:, :2]]), estimate=filtered, measurements=noisy)
     clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=10)
     ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=7, frameon=False)
 
@@ -368,6 +436,9 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
     def draw(k):
         recent = z[max(0, k - int(round(1.0 / result.dt))): k + 1] if noisy else None
         scene.update(pose[: k + 1], pose[k], ref[k], est[k] if filtered else None, P[k, :2, :2] if filtered else None, recent)
+        if close is not None:
+            close.update(pose[max(0, k - int(round(1.0 / result.dt))): k + 1], pose[k], est[k] if filtered else None,
+                         P[k, :2, :2] if filtered else None, recent)
         if sight is not None:
             j = last_sample[k]
             sight.set_segments([[pose[k, :2], marks[i]] for i in np.flatnonzero(read[j])] if j >= 0 else [])
@@ -378,6 +449,6 @@ def animate_run(result, path, run=0, fps=25, speed=1.0, dpi=90):
             line.set_xdata([t[k], t[k]])
         clock.set_text(f"t = {t[k]:5.2f} s")
 
-    moving = [*scene.artists, *strips, *cursor, clock] + ([sight] if sight is not None else [])
+    moving = [*scene.artists, *strips, *cursor, clock] + ([sight] if sight is not None else []) + (close.artists if close else [])
     write_frames(fig, moving, draw, frames, path, fps)
     return path
