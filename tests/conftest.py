@@ -9,6 +9,23 @@ settings.register_profile("ci", deadline=None, max_examples=60)
 settings.load_profile("ci")
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_as_found(request):
+    """Every test leaves SIGINT as it found it: a test that left it ignored (a command run as the process
+    ignores it as its last act) would pass the ignored signal on to every process the later tests start."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    if signal.getsignal(signal.SIGINT) is not before:
+        signal.signal(signal.SIGINT, before)
+        pytest.fail(f"{request.node.nodeid} left SIGINT changed", pytrace=False)
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
@@ -112,3 +129,27 @@ def wait_until_working(proc, cpu, started=lambda: True, timeout=600):
         assert time.monotonic() < deadline, f"{proc.args} did not reach {cpu} s of CPU in {timeout} s"
         time.sleep(0.05)
     return True
+
+
+def imports_of(name, path, inside_functions=False):
+    """What module ``name`` (file ``path``) imports, as (module, names, line): ``import a.b`` gives ("a.b",
+    (), line), ``from .x import y, z`` gives (x's full name, ("y", "z"), line). By default what runs as it is imported
+    (the module's statements, blocks such as ``if`` and ``try`` included, not its functions' and classes'
+    bodies: what a kernel can see); with ``inside_functions``, every import in the file."""
+    import ast
+
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text())
+    if inside_functions:
+        nodes = ast.walk(tree)
+    else:
+        nodes = (node for top in tree.body if not isinstance(top, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
+                 for node in ast.walk(top))
+    for node in nodes:
+        if isinstance(node, ast.Import):
+            yield from ((a.name, (), node.lineno) for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = package
+            for _ in range(node.level - 1):
+                base = base.rpartition(".")[0]
+            yield ".".join(filter(None, [base if node.level else "", node.module or ""])), tuple(a.name for a in node.names), node.lineno

@@ -4,6 +4,7 @@ import ast
 from pathlib import Path
 
 import biotrack
+from conftest import imports_of
 
 PACKAGE = Path(biotrack.__file__).resolve().parent
 COMPILED_PATHS = ["sim/batch.py", "sim/cycle.py", "online/compiled.py", "control/compiled.py", "plants/compiled.py"]
@@ -20,21 +21,11 @@ def _modules():
 
 def _imports(name, path, modules, inside_functions=False):
     """The package's modules that ``name`` imports at its top level, and with ``inside_functions`` in its
-    functions too (lazy imports: a circle through them is a circle all the same)."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    functions too (lazy imports: a circle through them is a circle all the same). ``from p import m`` is
+    an import of p.m where that is a module, else of p."""
     out = set()
-    tree = ast.parse(path.read_text())
-    for node in ast.walk(tree) if inside_functions else tree.body:
-        if isinstance(node, ast.ImportFrom):
-            base = package
-            for _ in range(node.level - 1):
-                base = base.rpartition(".")[0]
-            target = ".".join(filter(None, [base if node.level else "", node.module or ""]))
-            for alias in node.names:
-                sub = f"{target}.{alias.name}"
-                out.add(sub if sub in modules else target)
-        elif isinstance(node, ast.Import):
-            out.update(a.name for a in node.names)
+    for target, names, _ in imports_of(name, path, inside_functions):
+        out.update({f"{target}.{n}" if f"{target}.{n}" in modules else target for n in names} if names else {target})
     return {m for m in out if m in modules and m != name}
 
 
@@ -80,22 +71,14 @@ def test_every_import_of_the_package_names_a_module_or_name_that_is_there():
     modules = _modules()
     wrong = []
     for name, path in sorted(modules.items()):
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] == "biotrack"):
-                base = package
-                for _ in range(node.level - 1):
-                    base = base.rpartition(".")[0]
-                target = ".".join(filter(None, [base if node.level else "", node.module or ""]))
-                if target not in modules:
-                    wrong.append(f"{name}:{node.lineno} imports {target}, no module of the package")
-                    continue
-                for alias in node.names:
-                    if f"{target}.{alias.name}" not in modules and alias.name != "*" and alias.name not in _defined(modules[target]):
-                        wrong.append(f"{name}:{node.lineno} imports {alias.name} from {target}, which has no such name")
-            elif isinstance(node, ast.Import):
-                wrong += [f"{name}:{node.lineno} imports {a.name}, no module of the package" for a in node.names
-                          if a.name.split(".")[0] == "biotrack" and a.name not in modules]
+        for target, names, line in imports_of(name, path, inside_functions=True):
+            if target.split(".")[0] != "biotrack":
+                continue
+            if target not in modules:
+                wrong.append(f"{name}:{line} imports {target}, no module of the package")
+                continue
+            wrong += [f"{name}:{line} imports {n} from {target}, which has no such name" for n in names
+                      if f"{target}.{n}" not in modules and n != "*" and n not in _defined(modules[target])]
     assert not wrong, "\n".join(wrong)
 
 

@@ -17,7 +17,7 @@ import biotrack
 from biotrack import _jit
 from biotrack.estimation import ekf, ukf
 from biotrack.estimation.models import linear_model
-from conftest import COMPILE
+from conftest import COMPILE, imports_of
 
 PACKAGE = Path(biotrack.__file__).resolve().parent
 
@@ -113,21 +113,10 @@ def test_the_cache_is_keyed_by_every_source_file(tmp_path):
 def _module_level_imports(name, path):
     """The biotrack modules ``name`` (file ``path``) imports outside its functions and classes (what its
     kernels can see), with the packages they are in."""
-    import ast
-
-    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     found = set()
-    for top in ast.parse(path.read_text()).body:
-        if isinstance(top, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
-            continue
-        for node in ast.walk(top):
-            if isinstance(node, ast.Import):
-                found.update(a.name for a in node.names)
-            elif isinstance(node, ast.ImportFrom):
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]) if node.level else ""
-                module = ".".join(filter(None, [base, node.module]))
-                found.add(module)
-                found.update(f"{module}.{a.name}" for a in node.names)
+    for target, names, _ in imports_of(name, path):
+        found.add(target)
+        found.update(f"{target}.{n}" for n in names)
     parents = {".".join(m.split(".")[:i]) for m in found for i in range(1, m.count(".") + 1)}
     return {m for m in found | parents if m.startswith("biotrack")}
 
