@@ -142,8 +142,8 @@ def test_an_interrupt_ends_the_worker_processes_and_the_pool_threads_at_once():
 _IN_C = """
 import hashlib, signal, sys
 from biotrack.runtime import interrupts
-if sys.argv[1] == "ignored":
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+# each case sets its own disposition: a child inherits an ignored SIGINT from whoever started it
+signal.signal(signal.SIGINT, signal.SIG_IGN if sys.argv[1] == "ignored" else signal.default_int_handler)
 guard = interrupts.ExitOnInterrupt("while testing")
 guard.start()
 print("ready", flush=True)

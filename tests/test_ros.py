@@ -64,17 +64,30 @@ class Peer:
         self.thread.join(2.0)
 
 
+def _an_empty_domain(tries=10, listen=0.3):
+    """A random ROS domain (1-100) and the peer on it, where the peer hears no other node for ``listen``
+    seconds: another process of this machine on the same domain (a test elsewhere, a lingering node)
+    would mix its messages with the test's (its /clock ticks among the replay's)."""
+    for _ in range(tries):
+        domain = random.SystemRandom().randint(1, 100)
+        peer = Peer(domain)
+        time.sleep(listen)
+        if set(peer.node.get_node_names()) <= {peer.node.get_name()}:
+            return domain, peer
+        peer.close()
+    raise AssertionError(f"no empty ROS domain in {tries} tries")
+
+
 class World:
-    """The processes of one test and the peer, in one ROS domain on loopback."""
+    """The processes of one test and the peer, in one ROS domain on loopback that no one else is on."""
 
     def __init__(self, tmp_path):
-        self.domain = random.SystemRandom().randint(1, 100)
         self.tmp = tmp_path
-        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                    "ROS_LOG_DIR": str(tmp_path / "ros-log"), "PYTHONUNBUFFERED": "1"}
         self.processes = []
         self.start_time = time.monotonic()
-        self.peer = Peer(self.domain)
+        self.domain, self.peer = _an_empty_domain()
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                    "ROS_LOG_DIR": str(tmp_path / "ros-log"), "PYTHONUNBUFFERED": "1"}
 
     def start(self, *args, env=None):
         log = open(self.tmp / f"{len(self.processes)}-{args[0]}.log", "w")

@@ -50,11 +50,11 @@ def test_backstepping_jumps_to_C1_eX_at_the_first_step_on_circle_1_and_bioinspir
 def test_batch_commands_equal_the_scalar_laws(rng):
     err = rng.normal(size=(6, 3))
     v_d, w_d = rng.uniform(0.5, 1.5, 6), rng.normal(size=6)
-    bs = Backstepping(C1=1.5, C2=2.0, C3=4.0)
+    bs = Backstepping(C1=1.5, C2=2.0, C3=4.0, soft_start_tau=0.0)  # the law alone
     v, w, _ = bs.command(5.0, err, v_d, w_d, bs.initial_state(6), 0.01)
     for i in range(6):
         assert (v[i], w[i]) == backstepping_law(*err[i], v_d[i], w_d[i], 1.5, 2.0, 4.0)
-    bio = Bioinspired(C2=2.0, C3=4.0)
+    bio = Bioinspired(C2=2.0, C3=4.0, soft_start_tau=0.0)
     state = np.full((6, 1), 0.3)
     v, w, new = bio.command(5.0, err, v_d, w_d, state, 0.01)
     assert np.all(state == 0.3)  # inputs are not modified

@@ -67,7 +67,7 @@ def test_the_batch_equals_the_scalar_law(rng):
     err = rng.normal(size=(5, 3))
     v_d, w_d = rng.uniform(0.5, 1.5, 5), rng.normal(size=5)
     for switching, layer in (("sign", 0.0), ("saturation", 0.1)):
-        c = SlidingMode(switching=switching, boundary_layer=0.1)
+        c = SlidingMode(switching=switching, boundary_layer=0.1, soft_start_tau=0.0)
         v, w, _ = c.command(3.0, err, v_d, w_d, c.initial_state(5), 0.01)
         for i in range(5):
             assert (v[i], w[i]) == sliding_mode_law(*err[i], v_d[i], w_d[i], 1.0, 2.0, 0.3, 0.5, 2.0, layer)
