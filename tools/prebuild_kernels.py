@@ -2,7 +2,7 @@
 
 A fresh install's first run would otherwise spend a minute of CPU compiling. This compiles, for each
 x86-64 level, every kernel that the first things a user runs need (``WORKLOADS``: the README's first run,
-``reproduce``, the Tracker, the Gym environment, a replay of a real log) and packs each level's kernel
+``reproduce``, the Tracker, the Gym environment, a replay of a real log through every filter) and packs each level's kernel
 cache as an archive, with a manifest naming the sources (their digest), numba, Python and platform.
 
 The workloads run once, for the highest level this CPU has, each kernel that Python asks to compile being
@@ -56,7 +56,7 @@ WORKLOADS = {
     "reproduce": ["-m", "biotrack", "reproduce", "--out", "{tmp}/report"],
     "tracker": ["-c", _TRACKER],
     "gym": ["-c", _GYM],
-    "replay": ["-m", "biotrack", "replay", str(ROOT / "tests" / "data" / "mrclam_excerpt")],
+    "replay": ["-m", "biotrack", "replay", str(ROOT / "tests" / "data" / "mrclam_excerpt"), "--filter", "all"],
 }
 """What a user runs first, as the processes that run it (``{tmp}``: a scratch folder)."""
 

@@ -48,7 +48,7 @@ class Backstepping(Controller):
     C1: float = 1.0
     C2: float = 4.0
     C3: float = 3.0
-    soft_start_tau: float = 0.0
+    soft_start_tau: float = 0.5
 
     def __post_init__(self):
         check_positive("controller", C1=self.C1, C2=self.C2, C3=self.C3)

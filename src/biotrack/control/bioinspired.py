@@ -68,7 +68,7 @@ class Bioinspired(Controller):
     A: float = 4.0
     B: float = 3.0
     D: float = 2.0
-    soft_start_tau: float = 0.0
+    soft_start_tau: float = 0.5
     state_size = 1
     state_names = ("v_s",)
 

@@ -70,7 +70,7 @@ class FeedbackLinearization(Controller):
 
     lookahead: float = 0.2
     point_gain: float = 1.0
-    soft_start_tau: float = 0.0
+    soft_start_tau: float = 0.5
 
     def __post_init__(self):
         check_positive("controller", lookahead=self.lookahead, point_gain=self.point_gain)

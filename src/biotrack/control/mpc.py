@@ -113,7 +113,7 @@ class MPC(Controller):
     r_speed: float = 0.01
     r_rate: float = 0.01
     max_iterations: int = 50
-    soft_start_tau: float = 0.0
+    soft_start_tau: float = 0.5
 
     def __post_init__(self):
         for name, most in (("horizon", 1000), ("max_iterations", 10**6)):

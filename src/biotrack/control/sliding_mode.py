@@ -94,7 +94,7 @@ class SlidingMode(Controller):
     c_Y: float = 2.0
     switching: str = "sign"
     boundary_layer: float = 0.05
-    soft_start_tau: float = 0.0
+    soft_start_tau: float = 0.5
 
     def __post_init__(self):
         check_positive("controller", eta_X=self.eta_X, eta_theta=self.eta_theta, c_Y=self.c_Y, boundary_layer=self.boundary_layer)

@@ -42,6 +42,10 @@ from .state import FilterState
 from .ukf import UnscentedKalmanFilter, ukf_innovation, ukf_predict
 
 ADAPT = ("QR", "Q", "R", "none")
+Q_FLOOR = 0.1
+"""The least eigenvalue of the Q estimate, as a fraction of the given Q's least: Sage-Husa attributes every
+innovation smaller than its S to Q, and a sensor whose R is set conservatively (a replay's camera) drove
+Q to zero, the filter to overconfidence and its gate to refusing every reading."""
 
 
 @jit
@@ -63,7 +67,7 @@ def put_block(A, idx, block):
 
 
 @jit
-def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, R_floor, gate, x_angles, z_angles):
+def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles):
     """One correction and the step's Q and R estimates; returns (x, P, Q_k, R_k, status).
 
     As the UKF's update: the finite components of z alone (their block of R is the one adapted), and a
@@ -86,7 +90,7 @@ def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_
     P_new, repaired = covariance_health(P_new)
     if adapt_Q:
         Ky = np.linalg.solve(S.T, Pxz.T).T @ y
-        Q = nearest_psd(b * Q + (1.0 - b) * (np.outer(Ky, Ky) + P_new - (P - Q)), 0.0)
+        Q = nearest_psd(b * Q + (1.0 - b) * (np.outer(Ky, Ky) + P_new - (P - Q)), Q_floor)
     return x_new, P_new, Q.copy(), R.copy(), measurement_status(ok.size, z.size) | repaired | repaired_in
 
 
@@ -101,15 +105,15 @@ def _adaptive_predict_batch(x, P, u, dt, f, params, Q, Wm, Wc, scale, angles):
 @kernel(
     types.Tuple((mat, mats, mats, mats, flags))(
         mat, mats, mat, mats, mats, MEASUREMENT_FN, vec, vec, vec, types.float64, types.float64,
-        types.boolean, types.boolean, types.float64, vec, mask, mask,
+        types.boolean, types.boolean, types.float64, types.float64, vec, mask, mask,
     )
 )
-def _adaptive_update_batch(x, P, z, Q, R, h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, R_floor, gate, x_angles, z_angles):
+def _adaptive_update_batch(x, P, z, Q, R, h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles):
     x_new, P_new, Q_new, R_new = np.empty_like(x), np.empty_like(P), np.empty_like(Q), np.empty_like(R)
     status = np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
         x_new[i], P_new[i], Q_new[i], R_new[i], status[i] = adaptive_ukf_update(
-            x[i], P[i], z[i], Q[i], R[i], h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, R_floor, gate, x_angles, z_angles
+            x[i], P[i], z[i], Q[i], R[i], h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles
         )
     return x_new, P_new, Q_new, R_new, status
 
@@ -127,7 +131,8 @@ class AdaptiveUKF(UnscentedKalmanFilter):
     """The UKF estimating ``adapt`` ("QR", "Q", "R" or "none") from its innovations, forgetting factor
     ``forgetting`` b in (0, 1) (memory of about 1 / (1 - b) steps).
 
-    Q and R are the starting estimates. The state carries each run's estimates Q_k and R_k
+    Q and R are the starting estimates of what it adapts; what it does not adapt is its own Q or R at each
+    step (a copy with another R fuses a reading with that R). The state carries each run's estimates Q_k and R_k
     (``extra``, shapes (runs, n, n) and (runs, m, m)).
     """
 
@@ -139,6 +144,7 @@ class AdaptiveUKF(UnscentedKalmanFilter):
         super().__post_init__()
         check_settings(self.adapt, self.forgetting)
         object.__setattr__(self, "_R_floor", 1e-3 * float(np.linalg.eigvalsh(self.R).min()))
+        object.__setattr__(self, "_Q_floor", Q_FLOOR * float(np.linalg.eigvalsh(self.Q).min()))
 
     def start(self, x0, P0, seed=0, runs=None):
         x0 = np.array(x0, dtype=float)
@@ -149,7 +155,7 @@ class AdaptiveUKF(UnscentedKalmanFilter):
     def predict_state(self, state, u, dt):
         x, P, u = self._inputs(state.x, state.P, u=u)
         m = self.model
-        Q = np.ascontiguousarray(state.extra[0])
+        Q = np.ascontiguousarray(state.extra[0]) if "Q" in self.adapt else np.tile(self.Q, (x.shape[0], 1, 1))
         x, P, status = self._checked(
             _adaptive_predict_batch(x, P, u, float(dt), m.f, m.params, Q, *self._weights, m.state_angles), "filter predict"
         )
@@ -158,10 +164,13 @@ class AdaptiveUKF(UnscentedKalmanFilter):
     def update_state(self, state, z):
         x, P, z = self._inputs(state.x, state.P, z=z)
         m = self.model
-        Q, R = (np.ascontiguousarray(a) for a in state.extra)
         adapt_Q, adapt_R = "Q" in self.adapt, "R" in self.adapt
+        # what is not adapted is this filter's own (a reading's R given to a copy of the filter, as a
+        # replay gives each landmark reading the R of its range, is the R it is fused with)
+        Q, R = (np.ascontiguousarray(a) if adapted else np.tile(own, (x.shape[0], 1, 1))
+                for a, own, adapted in zip(state.extra, (self.Q, self.R), (adapt_Q, adapt_R)))
         x, P, Q, R, status = _adaptive_update_batch(
-            x, P, z, Q, R, m.h, m.params, *self._weights, float(self.forgetting), adapt_Q, adapt_R, self._R_floor,
+            x, P, z, Q, R, m.h, m.params, *self._weights, float(self.forgetting), adapt_Q, adapt_R, self._Q_floor, self._R_floor,
             self._gate, m.state_angles, m.meas_angles,
         )
         check_bad_covariance(status, self.on_bad_covariance, "filter update")

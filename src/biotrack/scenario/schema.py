@@ -152,14 +152,15 @@ class ControllerConfig:
     """
 
     type: str = "bioinspired"
-    C1: float = 1.0
-    C2: float = 4.0
-    C3: float = 3.0
-    A: float = 4.0
-    B: float = 3.0
-    D: float = 2.0
-    soft_start_tau: float = 0.5
-    # the other laws' keys, with the defaults of their controllers
+    # every key with the default of the law that reads it, declared there (a test holds the laws that
+    # share a key to one default)
+    C1: float = Backstepping.C1
+    C2: float = Bioinspired.C2
+    C3: float = Bioinspired.C3
+    A: float = Bioinspired.A
+    B: float = Bioinspired.B
+    D: float = Bioinspired.D
+    soft_start_tau: float = Bioinspired.soft_start_tau
     K_X: float = SlidingMode.K_X
     K_theta: float = SlidingMode.K_theta
     eta_X: float = SlidingMode.eta_X
