@@ -55,8 +55,7 @@ def _defaults(cls):
 def test_a_key_has_one_default_wherever_it_is_read():
     """A scenario's key takes the default of the component that reads it, and components that read the
     same key agree on it (``soft_start_tau`` was 0.5 in a scenario and 0.0 in the law classes)."""
-    from biotrack.estimation import (AdaptiveUKF, ExtendedKalmanFilter, ParticleFilter, SigmaPoints,
-                                     SmoothVariableStructureFilter, SquareRootUKF, UnscentedKalmanFilter)
+    from biotrack.estimation import AdaptiveUKF, ExtendedKalmanFilter, ParticleFilter, SigmaPoints, SmoothVariableStructureFilter, SquareRootUKF, UnscentedKalmanFilter
     from biotrack.scenario.schema import ControllerConfig, FilterConfig
 
     pairs = [(ControllerConfig, [Backstepping, Bioinspired, SlidingMode, FeedbackLinearization, MPC]),
