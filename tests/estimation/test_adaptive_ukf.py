@@ -67,6 +67,28 @@ Q_TRUE = np.diag([1e-4, 2e-4, 5e-5])
 R_TRUE = np.diag([1e-4, 3e-4, 2e-4])
 
 
+def test_what_it_does_not_adapt_is_its_own_at_every_step(rng):
+    """A copy with another R (a replay gives each landmark reading the R of its range) fuses with that R, and a
+    copy with another Q predicts with that Q, where they are not adapted: the starting R was used for every
+    reading, and a replay fused a camera of centimetres as if it had millimetres."""
+    import dataclasses
+
+    A, B, H = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]), np.eye(2)
+    Q, R = np.diag([1e-3, 2e-3]), np.diag([0.05, 0.08])
+    model = linear_model(A, B, H)
+    kf, off = KalmanFilter(model=model, Q=Q, R=R), AdaptiveUKF(model=model, Q=Q, R=R, adapt="none")
+    a = kf.start(np.zeros((1, 2)), np.eye(2)[None])
+    b = off.start(np.zeros((1, 2)), np.eye(2)[None])
+    for k in range(50):
+        scale = 1.0 + k  # each step its own Q and R
+        u, z = rng.normal(size=(1, 1)), rng.normal(size=(1, 2))
+        kf_k, off_k = (dataclasses.replace(f, Q=Q * scale, R=R * scale) for f in (kf, off))
+        a = kf_k.update_state(kf_k.predict_state(a, u, 0.1), z)
+        b = off_k.update_state(off_k.predict_state(b, u, 0.1), z)
+        np.testing.assert_allclose(b.P, a.P, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+
+
 def test_the_process_noise_estimate_converges_to_the_true_q():
     """From the thesis's tuning Q = 1e-6 (50 to 200 times too small), 8 runs of 8000 steps, b = 0.997
     (a memory of about 330 steps): over the last 2000 steps Q_k averages within 10% of the true Q on each
