@@ -1,5 +1,7 @@
 """One run, seen: SimResult.plot(), the animation's geometry and files (GIF through Pillow, MP4 through ffmpeg)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -76,6 +78,12 @@ def test_the_close_up_follows_the_robot_where_the_map_is_empty_and_holds_its_est
     error = np.hypot(*(est[:, :2] - pose[:, :2]).T)
     assert np.median(error) < half / 3 and np.mean(error < half) > 0.95
     assert half < 0.3  # smaller than the robot it would vanish in
+    stopped = [a.copy() for a in (est, P, z)]
+    for a in stopped:
+        a[len(a) // 2:] = np.nan  # a run that stopped halfway: NaN after
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert 0.005 <= run_figures.close_up_half_width(pose, *stopped) < 0.3
     fig = _figure(6, 4)
     ax = fig.subplots()
     line = np.column_stack([np.linspace(0, 10, 50), np.full(50, 3.0)])  # a line across the top half of the map

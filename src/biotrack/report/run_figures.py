@@ -313,15 +313,17 @@ class CloseUp:
 
 def close_up_half_width(pose, estimate=None, covariance=None, measurement=None):
     """The half width (m) of a close-up that holds the run's typical estimate error, 95% ellipse and
-    measurement spread: three times the largest of their medians over the run, at least 5 mm."""
-    spreads = [0.005 / 3]
+    measurement spread: three times the largest of their medians over the run (the steps where they are
+    finite: a run that stopped is NaN after), at least 5 mm."""
+    spreads = [np.array([0.005 / 3])]
     if estimate is not None:
-        spreads.append(np.nanmedian(np.hypot(*(estimate[:, :2] - pose[:, :2]).T)))
+        spreads.append(np.hypot(*(estimate[:, :2] - pose[:, :2]).T))
     if covariance is not None:
-        spreads.append(np.sqrt(CHI2_2DOF_95 * np.nanmedian(np.linalg.eigvalsh(covariance[:, :2, :2])[:, -1])))
+        finite = covariance[np.all(np.isfinite(covariance[:, :2, :2]), axis=(1, 2)), :2, :2]
+        spreads.append(np.sqrt(CHI2_2DOF_95 * np.linalg.eigvalsh(finite)[:, -1]) if len(finite) else np.array([]))
     if measurement is not None:
-        spreads.append(np.nanmedian(np.hypot(*(measurement[:, :2] - pose[: len(measurement), :2]).T)))
-    return 3 * max(s for s in spreads if np.isfinite(s))
+        spreads.append(np.hypot(*(measurement[:, :2] - pose[: len(measurement), :2]).T))
+    return 3 * max(float(np.median(s[np.isfinite(s)])) for s in spreads if np.isfinite(s).any())
 
 
 def _width(metres):
