@@ -22,13 +22,15 @@ def test_with_the_adaptation_off_it_is_the_ukf(name):
         np.testing.assert_allclose(getattr(off, f), getattr(ukf, f), rtol=0, atol=1e-12, err_msg=f)
 
 
-def test_with_the_adaptation_off_it_is_the_kf_on_a_linear_model(rng):
-    A = np.array([[1.0, 0.1], [0.0, 1.0]])
-    B = np.array([[0.005], [0.1]])
-    H = np.eye(2)
+def _kf_and_adaptive_off():
+    """The Kalman filter and the adaptive UKF with its adaptation off, on one linear model."""
+    model = linear_model(np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]), np.eye(2))
     Q, R = np.diag([1e-3, 2e-3]), np.diag([0.05, 0.08])
-    model = linear_model(A, B, H)
-    kf, off = KalmanFilter(model=model, Q=Q, R=R), AdaptiveUKF(model=model, Q=Q, R=R, adapt="none")
+    return KalmanFilter(model=model, Q=Q, R=R), AdaptiveUKF(model=model, Q=Q, R=R, adapt="none")
+
+
+def test_with_the_adaptation_off_it_is_the_kf_on_a_linear_model(rng):
+    kf, off = _kf_and_adaptive_off()
     a = kf.start(np.zeros((1, 2)), np.eye(2)[None])
     b = off.start(np.zeros((1, 2)), np.eye(2)[None])
     for _ in range(200):
@@ -73,10 +75,8 @@ def test_what_it_does_not_adapt_is_its_own_at_every_step(rng):
     reading, and a replay fused a camera of centimetres as if it had millimetres."""
     import dataclasses
 
-    A, B, H = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]), np.eye(2)
-    Q, R = np.diag([1e-3, 2e-3]), np.diag([0.05, 0.08])
-    model = linear_model(A, B, H)
-    kf, off = KalmanFilter(model=model, Q=Q, R=R), AdaptiveUKF(model=model, Q=Q, R=R, adapt="none")
+    kf, off = _kf_and_adaptive_off()
+    Q, R = kf.Q, kf.R
     a = kf.start(np.zeros((1, 2)), np.eye(2)[None])
     b = off.start(np.zeros((1, 2)), np.eye(2)[None])
     for k in range(50):

@@ -230,6 +230,18 @@ class _Mp4Sink:
 _SINKS = {".gif": _GifSink, ".mp4": _Mp4Sink}
 
 
+def _show_belief(scene, estimate, covariance, measurements):
+    """Move a scene's ``measurements``, ``estimate`` and ``ellipse`` lines (each None where not drawn) to the
+    measurements (m, >= 2), the estimate (x, y, ...) and its 95% ellipse of position covariance (2, 2)."""
+    if scene.measurements is not None and measurements is not None:
+        scene.measurements.set_data(measurements[:, 0], measurements[:, 1])
+    if scene.estimate is not None and estimate is not None:
+        scene.estimate.set_data([estimate[0]], [estimate[1]])
+        if covariance is not None and np.all(np.isfinite(covariance)):
+            ring = _ellipse(np.asarray(estimate[:2]), covariance)
+            scene.ellipse.set_data(ring[:, 0], ring[:, 1])
+
+
 class RobotOnMap:
     """The animation's drawing of one robot on the map ``ax``: the reference path and the point P_d(t) on
     it, the robot's trail and its footprint (body and wheels at the scenario's geometry), the latest
@@ -258,13 +270,7 @@ class RobotOnMap:
         self.target.set_data([target[0]], [target[1]])
         for line, outline in zip(self.parts, _footprint(pose, self.wheel_radius, self.track_width)):
             line.set_data(outline[:, 0], outline[:, 1])
-        if self.measurements is not None and measurements is not None:
-            self.measurements.set_data(measurements[:, 0], measurements[:, 1])
-        if self.estimate is not None and estimate is not None:
-            self.estimate.set_data([estimate[0]], [estimate[1]])
-            if covariance is not None and np.all(np.isfinite(covariance)):
-                ring = _ellipse(np.asarray(estimate[:2]), covariance)
-                self.ellipse.set_data(ring[:, 0], ring[:, 1])
+        _show_belief(self, estimate, covariance, measurements)
 
 
 class CloseUp:
@@ -302,13 +308,7 @@ class CloseUp:
         self.ax.set_ylim(y - self.half, y + self.half)
         self.trail.set_data(trail[:, 0], trail[:, 1])
         self.robot.set_data([x], [y])
-        if self.measurements is not None and measurements is not None:
-            self.measurements.set_data(measurements[:, 0], measurements[:, 1])
-        if self.estimate is not None and estimate is not None:
-            self.estimate.set_data([estimate[0]], [estimate[1]])
-            if covariance is not None and np.all(np.isfinite(covariance)):
-                ring = _ellipse(np.asarray(estimate[:2]), covariance)
-                self.ellipse.set_data(ring[:, 0], ring[:, 1])
+        _show_belief(self, estimate, covariance, measurements)
 
 
 def close_up_half_width(pose, estimate=None, covariance=None, measurement=None):
