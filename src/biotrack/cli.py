@@ -13,6 +13,7 @@ keep every number at 80 columns); ``--json`` is for programs.
 import contextlib
 import faulthandler
 import functools
+import os
 import signal
 import sys
 import warnings
@@ -162,9 +163,25 @@ def entry():
     except click.ClickException as exc:
         exc.show()
         code = exc.exit_code
+    except SystemExit as exc:
+        code = exc.code
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sys.exit(code if isinstance(code, int) else 0)
+    code = code if isinstance(code, int) else 0
+    if code in (130, 143):
+        _end_now(code)
+    sys.exit(code)
+
+
+def _end_now(code):
+    """End an interrupted command's process at once: its work was stopped and what it was writing dropped
+    (every output is staged in a ``with`` block, already left). The interpreter's own exit would still
+    tear down every module (numba's, LLVM's: most of a second of CPU) and join the threads of a process
+    pool that was ended, unbounded."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 @main.command("list")
