@@ -143,3 +143,15 @@ def test_the_adaptive_ukf_refuses_bad_parameters():
         AdaptiveUKF(Q=1e-6, R=1e-4, forgetting=1.0)
     with pytest.raises(TypeError, match="start / predict_state / update_state"):
         AdaptiveUKF(Q=1e-6, R=1e-4).predict(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 2)), 0.01)
+
+
+def test_the_process_noise_estimate_never_falls_below_the_given_q():
+    """The given Q is the least: from a Q five times the true one, innovations smaller than S (which Sage-Husa
+    reads as less process noise) leave Q_k at the given Q plus a PSD excess, never below it (left free, it
+    went to zero and a replayed robot was lost)."""
+    given = 5 * Q_TRUE
+    filt = AdaptiveUKF(model=unicycle_pose_model(), Q=given, R=R_TRUE, adapt="Q", forgetting=0.99)
+    Qs, _ = _open_loop_estimates(filt, Q_TRUE, R_TRUE, runs=4, steps=2000, seed=13)
+    _assert_symmetric_psd(Qs)
+    assert np.linalg.eigvalsh(Qs - given).min() >= -1e-15
+    assert np.abs(Qs[:, 1000:].mean(axis=(0, 1)) - given).max() < 0.2 * given.max()  # and near it: no excess to find

@@ -1,13 +1,17 @@
 """No non-finite number reaches a plant or a result: a bad start covariance is repaired, a bad command is never executed."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import biotrack
 from biotrack import StepStatus
 from biotrack.control import Bioinspired, SlidingMode
+from biotrack.control.limits import MAX_SPEED, MAX_TURN_RATE
 from biotrack.estimation.health import CovarianceRepairWarning, RobotStoppedWarning
 from biotrack.sim import cycle
 
@@ -86,3 +90,34 @@ def test_the_tracker_never_commands_an_absurd_speed():
     tracker = biotrack.Tracker(biotrack.load_scenario("line-4").reference, Wild(), dt=0.01)
     commands = [tracker.step(0.01 * k, (0.0, 0.0, 0.0)) for k in range(150)]
     assert all(abs(v) <= 1e3 for v, _ in commands) and tracker.stopped
+
+
+@dataclasses.dataclass(frozen=True)
+class Diverging(Bioinspired):
+    """A law whose state (its neuron's v_s) goes non-finite from 1 to 1.9 s while its command stays finite."""
+
+    def command(self, t, error, v_d, w_d, state, dt):
+        v, w, state = super().command(t, error, v_d, w_d, state, dt)
+        return v, w, (np.full_like(state, np.nan) if 1.0 <= t < 1.9 else state)
+
+
+def test_a_law_whose_state_goes_non_finite_stops_the_robot_in_every_driver():
+    """One stop rule (``cycle.executable``) for the loop over runs and the Tracker: a finite command from a law
+    whose state is not finite is never executed (its next command would be computed from that state)."""
+    sc = biotrack.load_scenario("line-noise", {"T": 2.0})
+    with pytest.warns(RobotStoppedWarning, match=r"controller Diverging .* or its state went non-finite, in 2 run\(s\): run 0 at step 100 "):
+        r = biotrack.simulate(sc, runs=2, controller=Diverging())
+    assert np.all(r.v[:, 100:] == 0) and np.all(r.v[:, 1:100] != 0) and np.all(np.isfinite(r.v_s))
+    tracker = biotrack.Tracker(sc.reference, Diverging(), dt=0.01)
+    commands = [tracker.step(0.01 * k, tuple(sc.reference.sample(np.array([0.01 * k])).pose[0])) for k in range(100)]
+    assert all(c != (0.0, 0.0) for c in commands[1:]) and not tracker.stopped
+    assert tracker.step(1.0, tuple(sc.reference.sample(np.array([1.0])).pose[0])) == (0.0, 0.0) and tracker.stopped
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True),
+       st.floats(allow_nan=True, allow_infinity=True))
+@settings(max_examples=200, deadline=None)
+def test_the_stop_rule_compiled_and_at_the_object_level_agree(v, w, law_state):
+    expected = abs(v) <= MAX_SPEED and abs(w) <= MAX_TURN_RATE and math.isfinite(law_state)
+    assert bool(cycle.executable(v, w, law_state)) is expected
+    assert cycle.executable_runs(np.array([v]), np.array([w]), np.array([[law_state, 0.0]]))[0] == expected

@@ -17,15 +17,10 @@ from .._jit import jit, jit_inline
 from ..checks import check_positive
 
 MAX_SPEED = 1e3
-"""m/s: a commanded speed beyond it is absurd for any wheeled robot; the loop stops the robot instead."""
+"""m/s: a commanded speed beyond it is absurd for any wheeled robot; the loop stops the robot instead
+(``sim.cycle.executable``)."""
 MAX_TURN_RATE = 1e4
 """rad/s: a commanded turn rate beyond it is absurd; the loop stops the robot instead."""
-
-
-@jit_inline
-def sane_command(v, w):
-    """True when (v, w) is finite and within ``MAX_SPEED`` and ``MAX_TURN_RATE``: a command a robot may execute."""
-    return abs(v) <= MAX_SPEED and abs(w) <= MAX_TURN_RATE
 
 
 @jit_inline

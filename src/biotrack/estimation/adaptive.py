@@ -10,9 +10,14 @@ in the UKF e.g. Jiang et al. 2015) are fading-memory averages of the covariance-
 starting from the given Q and R (the original's weight (1 - b) / (1 - b^(k+1)) would discard them at
 the first step), with a memory of about 1 / (1 - b) steps. R_k enters the step's own S = Pzz + R_k,
 Q_k the next prediction. The averages can leave the PSD cone (they hold differences of matrices): each
-estimate is symmetrised and its eigenvalues raised to a floor, 0 for Q and a thousandth of the given
-R's smallest eigenvalue for R (so S stays invertible). With ``adapt="none"`` the estimates stay at the
-given Q and R and the filter is the UKF.
+estimate is projected back (``nearest_psd``). The given Q is the least process noise: Q_k is the given Q
+plus the PSD part of the estimate's excess over it, so the adaptation adds the noise the innovations
+show beyond the model (a slip, a push, a model too confident) and never takes away what the model has.
+Sage-Husa reads every innovation smaller than its S as less process noise, which a conservative R or
+errors correlated in time (a real camera's) give without any: left free, Q_k went to zero, the filter
+overconfident and its gate refused every reading (a robot of MRCLAM Dataset 6 lost by metres). R_k is
+held above a thousandth of the given R's smallest eigenvalue (so S stays invertible). With
+``adapt="none"`` the estimates stay at the given Q and R and the filter is the UKF.
 
 Adapting Q and R together ("QR") is offered but is not identifiable from these zero-lag moments: any
 pair (Q, R) whose S matches the innovations' covariance is a fixed point (for a random walk with
@@ -42,10 +47,6 @@ from .state import FilterState
 from .ukf import UnscentedKalmanFilter, ukf_innovation, ukf_predict
 
 ADAPT = ("QR", "Q", "R", "none")
-Q_FLOOR = 0.1
-"""The least eigenvalue of the Q estimate, as a fraction of the given Q's least: Sage-Husa attributes every
-innovation smaller than its S to Q, and a sensor whose R is set conservatively (a replay's camera) drove
-Q to zero, the filter to overconfidence and its gate to refusing every reading."""
 
 
 @jit
@@ -67,8 +68,9 @@ def put_block(A, idx, block):
 
 
 @jit
-def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles):
-    """One correction and the step's Q and R estimates; returns (x, P, Q_k, R_k, status).
+def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_least, R_floor, gate, x_angles, z_angles):
+    """One correction and the step's Q and R estimates; returns (x, P, Q_k, R_k, status). Q_k is at least
+    ``Q_least`` (the given Q), R_k's eigenvalues at least ``R_floor``.
 
     As the UKF's update: the finite components of z alone (their block of R is the one adapted), and a
     measurement the gate refuses (NIS with the previous R) changes nothing, the estimates included.
@@ -90,7 +92,7 @@ def adaptive_ukf_update(x, P, z, Q, R, model_h, params, Wm, Wc, scale, b, adapt_
     P_new, repaired = covariance_health(P_new)
     if adapt_Q:
         Ky = np.linalg.solve(S.T, Pxz.T).T @ y
-        Q = nearest_psd(b * Q + (1.0 - b) * (np.outer(Ky, Ky) + P_new - (P - Q)), Q_floor)
+        Q = Q_least + nearest_psd(b * Q + (1.0 - b) * (np.outer(Ky, Ky) + P_new - (P - Q)) - Q_least, 0.0)
     return x_new, P_new, Q.copy(), R.copy(), measurement_status(ok.size, z.size) | repaired | repaired_in
 
 
@@ -105,15 +107,15 @@ def _adaptive_predict_batch(x, P, u, dt, f, params, Q, Wm, Wc, scale, angles):
 @kernel(
     types.Tuple((mat, mats, mats, mats, flags))(
         mat, mats, mat, mats, mats, MEASUREMENT_FN, vec, vec, vec, types.float64, types.float64,
-        types.boolean, types.boolean, types.float64, types.float64, vec, mask, mask,
+        types.boolean, types.boolean, mat, types.float64, vec, mask, mask,
     )
 )
-def _adaptive_update_batch(x, P, z, Q, R, h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles):
+def _adaptive_update_batch(x, P, z, Q, R, h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_least, R_floor, gate, x_angles, z_angles):
     x_new, P_new, Q_new, R_new = np.empty_like(x), np.empty_like(P), np.empty_like(Q), np.empty_like(R)
     status = np.empty(x.shape[0], dtype=np.int8)
     for i in range(x.shape[0]):
         x_new[i], P_new[i], Q_new[i], R_new[i], status[i] = adaptive_ukf_update(
-            x[i], P[i], z[i], Q[i], R[i], h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_floor, R_floor, gate, x_angles, z_angles
+            x[i], P[i], z[i], Q[i], R[i], h, params, Wm, Wc, scale, b, adapt_Q, adapt_R, Q_least, R_floor, gate, x_angles, z_angles
         )
     return x_new, P_new, Q_new, R_new, status
 
@@ -131,8 +133,8 @@ class AdaptiveUKF(UnscentedKalmanFilter):
     """The UKF estimating ``adapt`` ("QR", "Q", "R" or "none") from its innovations, forgetting factor
     ``forgetting`` b in (0, 1) (memory of about 1 / (1 - b) steps).
 
-    Q and R are the starting estimates of what it adapts; what it does not adapt is its own Q or R at each
-    step (a copy with another R fuses a reading with that R). The state carries each run's estimates Q_k and R_k
+    Q and R are the starting estimates of what it adapts, Q also the least the Q estimate may be; what it
+    does not adapt is its own Q or R at each step (a copy with another R fuses a reading with that R). The state carries each run's estimates Q_k and R_k
     (``extra``, shapes (runs, n, n) and (runs, m, m)).
     """
 
@@ -144,7 +146,6 @@ class AdaptiveUKF(UnscentedKalmanFilter):
         super().__post_init__()
         check_settings(self.adapt, self.forgetting)
         object.__setattr__(self, "_R_floor", 1e-3 * float(np.linalg.eigvalsh(self.R).min()))
-        object.__setattr__(self, "_Q_floor", Q_FLOOR * float(np.linalg.eigvalsh(self.Q).min()))
 
     def start(self, x0, P0, seed=0, runs=None):
         x0 = np.array(x0, dtype=float)
@@ -170,7 +171,7 @@ class AdaptiveUKF(UnscentedKalmanFilter):
         Q, R = (np.ascontiguousarray(a) if adapted else np.tile(own, (x.shape[0], 1, 1))
                 for a, own, adapted in zip(state.extra, (self.Q, self.R), (adapt_Q, adapt_R)))
         x, P, Q, R, status = _adaptive_update_batch(
-            x, P, z, Q, R, m.h, m.params, *self._weights, float(self.forgetting), adapt_Q, adapt_R, self._Q_floor, self._R_floor,
+            x, P, z, Q, R, m.h, m.params, *self._weights, float(self.forgetting), adapt_Q, adapt_R, np.ascontiguousarray(self.Q, dtype=float), self._R_floor,
             self._gate, m.state_angles, m.meas_angles,
         )
         check_bad_covariance(status, self.on_bad_covariance, "filter update")

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._jit import jit_inline
 from ..control.base import condition_error, soft_start
-from ..control.limits import limit_command, sane_command
+from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import STOPPED, USED
 from ..robot import body_error
@@ -150,7 +150,7 @@ def _advance(R, j, L, W, T, ref, v_d, w_d, a0, a1):
         v, w = v + a0, w + a1
     else:
         v, w, law_new = a0, a1, law_state
-    stopped = not sane_command(v, w)  # as sim.batch: never executed, the robot stops (and the episode ends)
+    stopped = not cycle.executable(v, w, law_new)  # as sim.batch: never executed, the robot stops (and the episode ends)
     if stopped:
         v = w = 0.0
     else:  # the limits again: the residual may leave them (a no-op on a command inside them)

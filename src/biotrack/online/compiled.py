@@ -22,7 +22,6 @@ from numba import types
 
 from .._jit import jit, kernel, vec
 from ..control.base import soft_start
-from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING, PARTIAL, REJECTED, REPAIRED, USED
 from ..references import reference_at
@@ -134,7 +133,7 @@ def _command(s, c, t, elapsed, x, P, status, code, refused, reacquired):
         v, w, law_state = cycle.command(int(c[LAW_KIND]), _part(c, LAW_AT, int(c[FILTER_AT] - c[LAW_AT])), (x_d, y_d, theta_d), x,
                                         v_d, w_d, soft_start(t, c[TAU]), law_state, (s[COMMAND], s[COMMAND + 1]),
                                         _part(c, BOUNDS_AT, 4), c[DT], elapsed)
-        stopped = not (sane_command(v, w) and math.isfinite(law_state))  # never sent: a stop instead
+        stopped = not cycle.executable(v, w, law_state)  # never sent: a stop instead
     s[TIME], s[TIMED], s[STATUS] = t, 1.0, status
     s[REACQUIRED], s[REACQUISITIONS] = reacquired, s[REACQUISITIONS] + (1.0 if reacquired > 0.0 else 0.0)
     if stopped:

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..checks import check_covariance, check_time_step
 from ..control.base import Controller
-from ..control.limits import CommandLimits, sane_command
+from ..control.limits import CommandLimits
 from ..estimation import NoFilter
 from ..estimation.base import Filter
 from ..estimation.health import PARTIAL, REJECTED, REPAIRED, USED, StepStatus, check_bad_covariance
@@ -384,7 +384,7 @@ class Tracker:
             previous = np.zeros((1, 2)) if self._u is None else self._u
             ref = self._reference.sample(np.array([t]))
             v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt, elapsed)
-            self._stopped = not (sane_command(float(v[0]), float(w[0])) and np.all(np.isfinite(state)))
+            self._stopped = not cycle.executable_runs(v, w, state)[0]
         self._reacquired, self._reacquisitions = reacquired, self._reacquisitions + bool(reacquired)
         if reacquired:
             self._warn_reacquired(t, z, reacquired)
@@ -508,7 +508,7 @@ class Tracker:
                 ref = self._reference.sample(np.array([t]))
                 v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt,
                                                     elapsed if elapsed > 0 else self.dt)
-                self._stopped = not (sane_command(float(v[0]), float(w[0])) and np.all(np.isfinite(state)))
+                self._stopped = not cycle.executable_runs(v, w, state)[0]
             if self._stopped:  # as ``step``: the filter starts afresh from the next pose (a sensor that reads none: after ``reset``)
                 self._belief = None
                 self._u = np.zeros((1, 2))

@@ -20,7 +20,6 @@ from .. import vmath
 from .._jit import borrowed, jit, jit_inline, jit_piece, jit_variant, keep_alive, made_by, prefer_wide_vectors
 from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
-from ..control.limits import sane_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING, STOPPED, USED
 from ..noise.pcg64 import run_state, seed_words
@@ -140,7 +139,7 @@ def _commands(law_kind, lanes, L, command, x_, law_s, v_, w_, stopped_, acc):
     for j in range(lanes):
         x = _get3(x_, j)
         v_new, w_new, law_new = cycle.command(law_kind, L.law, ref_k, x, v_d_k, w_d_k, ramp_k, law_s[j], (v_[j], w_[j]), L.bounds, dt, dt)
-        stopped = stopped_[j] | (not sane_command(v_new, w_new))  # never executed: the robot stops and stays at rest
+        stopped = stopped_[j] | (not cycle.executable(v_new, w_new, law_new))  # never executed: the robot stops and stays at rest
         v = vmath.select(stopped, 0.0, v_new)
         w = vmath.select(stopped, 0.0, w_new)
         law_s[j] = vmath.select(stopped, law_s[j], law_new)

@@ -34,7 +34,7 @@ from .. import vmath
 from .._jit import jit, jit_inline, jit_piece
 from ..control.base import condition_error
 from ..control.compiled import law
-from ..control.limits import limit_command
+from ..control.limits import MAX_SPEED, MAX_TURN_RATE, limit_command
 from ..estimation import _pose_kernels as pose
 from ..estimation.health import MISSING
 from ..estimation.models import sensor_models
@@ -229,6 +229,22 @@ def command(law_kind, law_params, ref, x, v_d, w_d, ramp, law_state, u_prev, bou
     v_limited = limit_command(v, u_prev[0], bounds[0], bounds[2], elapsed)
     w_limited = limit_command(w, u_prev[1], bounds[1], bounds[3], elapsed)
     return vmath.select(finite, v_limited, v), vmath.select(finite, w_limited, w), law_state
+
+
+@jit_inline
+def executable(v, w, law_state):
+    """The stop rule of every driver, written once: a command is executed only when it is finite and within
+    ``control.limits.MAX_SPEED`` and ``MAX_TURN_RATE`` and the law's state it leaves is finite; any other
+    stops the robot, (0, 0). Branch-free (the batch loop's lanes vectorise it), elementwise on arrays
+    (``executable_runs``)."""
+    return (np.abs(v) <= MAX_SPEED) & (np.abs(w) <= MAX_TURN_RATE) & (np.abs(law_state) < np.inf)
+
+
+def executable_runs(v, w, state):
+    """``executable`` for the runs of the object level: the commands v, w (runs,) and the controller's
+    states (runs, states), any number of them."""
+    law_finite = np.isfinite(np.asarray(state, dtype=float).reshape(len(v), -1)).all(axis=1)
+    return executable.py_func(np.asarray(v, dtype=float), np.asarray(w, dtype=float), np.where(law_finite, 0.0, np.inf))
 
 
 # ---- the filter's half ------------------------------------------------------------------------

@@ -170,7 +170,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
     for k in range(steps):
         step_ref = ref._replace(pose=ref.pose[k], v_d=ref.v_d[k], w_d=ref.w_d[k])
         v_new, w_new, state_new = cycle.command_objects(controller, sc.limits, time[k], step_ref, belief.x, state, u, dt, dt)
-        stopped |= ~((np.abs(v_new) <= MAX_SPEED) & (np.abs(w_new) <= MAX_TURN_RATE))  # as sane_command: never executed
+        stopped |= ~cycle.executable_runs(v_new, w_new, state_new)  # never executed: the robot stops and stays at rest
         v[:, k], w[:, k] = np.where(stopped, 0.0, v_new), np.where(stopped, 0.0, w_new)
         state = np.where(stopped[:, None], state, state_new)
         if v_s.size:
@@ -243,7 +243,8 @@ def _check_stopped(controller, ids, status, dt):
         first = [int(np.argmax(stopped[i])) - 1 for i in runs[:5]]
         where = ", ".join(f"run {ids[i]} at step {k} (t = {k * dt:g} s)" for i, k in zip(runs[:5], first))
         warnings.warn(f"controller {type(controller).__name__} commanded a non-finite or absurd (v, w) (beyond {MAX_SPEED:g} m/s or "
-                      f"{MAX_TURN_RATE:g} rad/s) in {runs.size} run(s): {where}; the robot was stopped there and held at rest",
+                      f"{MAX_TURN_RATE:g} rad/s), or its state went non-finite, in {runs.size} run(s): {where}; the robot was stopped there "
+                      "and held at rest",
                       RobotStoppedWarning, stacklevel=3)
 
 
