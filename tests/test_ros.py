@@ -135,6 +135,14 @@ def offline(require):
         tracker.predict(0.02, (0.1, 0.1))  # the localizer's calls (through the objects)
         tracker.update(0.03, (0.0, -0.8, 0.0), R=np.eye(3) * 1e-4)
         tracker.command(0.03)
+    from biotrack.ros.tracker_node import _reading_at
+
+    for name in ("circle-position", "line-landmarks"):  # the other sensors' localizer calls
+        sc = biotrack.load_scenario(name)
+        tracker = biotrack.Tracker.from_scenario(sc)
+        tracker.predict(0.02, (0.1, 0.1))
+        tracker.update(0.03, _reading_at(sc.sensor, sc.start))
+        tracker.command(0.03)
     return {"circle-1": biotrack.simulate("circle-1"), "circle-noise": biotrack.simulate("circle-noise")}
 
 
@@ -750,6 +758,105 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
     assert not np.allclose(got, _replay_with(R_scenario, sigma, truth, odom_pose, slip, v, w), rtol=1e-6, atol=1e-9)
 
 
+def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_with_its_fixes(world, offline):
+    """circle-position (a GPS-like (x, y) at 10 Hz): the first odometry starts the filter at the start estimate,
+    each odometry's twist predicts, each geometry_msgs/PointStamped on ``position`` corrects with sensor.R, a late
+    fix is carried by the odometry's motion since its stamp (turned by the estimate's heading); the node's commands
+    and estimates are those of a local Tracker fed the same calls."""
+    from geometry_msgs.msg import PointStamped
+
+    from biotrack.ros.messages import point_stamped, relative
+
+    _, TwistStamped, Odometry = _msgs()
+    cmds = world.peer.listen(TwistStamped, "cmd_vel")
+    estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
+    odom = world.peer.node.create_publisher(Odometry, "odom", 10)
+    fixes = world.peer.node.create_publisher(PointStamped, "position", 10)
+    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true")
+    world.wait_for(lambda: odom.get_subscription_count() and fixes.get_subscription_count() and cmds.subscription.get_publisher_count(),
+                   "the tracker's topics")
+    run = offline["circle-noise"]  # its robot's path (circle-position's reference is circle-noise's)
+    truth, v, w = run.true_pose[0], run.v[0], run.w[0]
+    odom_pose = [(0.0, 0.0, 0.0)]
+    for k in range(150):
+        x, y, th = odom_pose[-1]
+        odom_pose.append((x + v[k] * 0.01 * math.cos(th), y + v[k] * 0.01 * math.sin(th), th + w[k] * 0.01))
+    rng = np.random.default_rng(3)
+    late = 90
+    local = biotrack.Tracker.from_scenario("circle-position")
+    expected_cmds, expected_estimates = [], []
+    ns = lambda k: k * 10_000_000  # noqa: E731
+    at = lambda k: ns(k) / 1e9  # noqa: E731
+
+    def send_odometry(k):
+        u = (v[k - 1], w[k - 1]) if k else (0.0, 0.0)
+        n = len(cmds)
+        _exchange(world, odom, cmds, _wheel_odometry(ns(k), odom_pose[k], *u))
+        assert len(cmds) == n + 1
+        local.predict(at(k), u if k else None)  # the first odometry starts the filter at the start estimate
+        expected_cmds.append(local.command(at(k)))
+        expected_estimates.append(local.estimate)
+        world.wait_for(lambda: len(estimates) == len(expected_estimates), "the estimate after an odometry", 5.0)
+
+    def send_fix(k):
+        taken = k - 3 if k == late else k
+        z = truth[taken, :2] + rng.normal(0.0, 0.01, 2)
+        fixes.publish(point_stamped(ns(taken), "map", z))
+        if k == late:  # the motion since its stamp, in the robot's frame then, turned by the heading then
+            dx, dy, dth = relative(odom_pose[taken], odom_pose[k])
+            heading = local.estimate[2] - dth
+            z = z + [dx * math.cos(heading) - dy * math.sin(heading), dx * math.sin(heading) + dy * math.cos(heading)]
+        local.update(at(k), z)
+        expected_estimates.append(local.estimate)
+        world.wait_for(lambda: len(estimates) == len(expected_estimates), "the estimate after a fix", 5.0)
+
+    send_odometry(0)
+    for k in range(150):
+        if k % 10 == 0:
+            send_fix(k)
+        if k + 1 < 150:
+            send_odometry(k + 1)
+    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds]
+    np.testing.assert_allclose(got, expected_cmds, rtol=1e-9, atol=1e-12)
+    world.wait_for(lambda: len(estimates) >= len(expected_estimates), "the last estimate", 2.0)
+    np.testing.assert_allclose([_pose(m) for _, m in estimates], expected_estimates, rtol=1e-9, atol=1e-12)
+    assert {m.header.frame_id for _, m in estimates} == {"map"}
+    assert tracker.poll() is None, world.logs()
+
+
+def test_after_an_odometry_gap_a_tracker_on_a_position_sensor_goes_on_from_where_it_was(world, offline):
+    """No pose to start afresh from: the gap sends a zero command, and when odometry resumes the estimate is
+    predicted on from where it was (t counts on from the first odometry), as a local Tracker given the same calls."""
+    _, TwistStamped, Odometry = _msgs()
+    cmds = world.peer.listen(TwistStamped, "cmd_vel")
+    odom = world.peer.node.create_publisher(Odometry, "odom", 10)
+    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true")
+    local = biotrack.Tracker.from_scenario("circle-position")
+    ns = lambda k: k * 10_000_000  # noqa: E731
+    _connect(world, odom, cmds, _wheel_odometry(ns(0), (0.0, 0.0, 0.0), 0.0, 0.0))
+    local.predict(0.0)
+    expected = [local.command(0.0)]
+    for k in list(range(1, 20)) + list(range(300, 305)):  # the gap: 2.8 s without odometry
+        if k == 300:  # the timeout's zero command first
+            world.wait_for(lambda: len(cmds) == 21, "the zero command of the timeout", 3.0)
+            expected.append((0.0, 0.0))
+        _exchange(world, odom, cmds, _wheel_odometry(ns(k), (0.0, 0.0, 0.0), 0.3, 0.1))
+        local.predict(k * 0.01, (0.3, 0.1))
+        expected.append(local.command(k * 0.01))
+    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds]
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+    log = open(tracker.log).read()
+    assert "no odometry for 0.5 s: zero command sent" in log and "odometry resumed: the estimate goes on" in log
+    assert tracker.poll() is None, world.logs()
+
+
+def test_a_landmark_sensor_without_localizer_mode_is_refused_with_exit_code_2(require):
+    require("rclpy")
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "101"}
+    out = subprocess.run([sys.executable, "-m", "biotrack", "ros", "track", "line-landmarks"], env=env, capture_output=True, text=True, timeout=BOUND)
+    assert out.returncode == 2 and "run with localizer:=true" in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
 def _replay_with(R, sigma, truth, odom_pose, slip, v, w):
     """The commands of a local Tracker fed the test's calls, every pose fused with R (the late one and the
     refused one left out)."""
@@ -827,6 +934,63 @@ def test_a_replayed_log_drives_a_tracker_on_a_localizer_end_to_end(world):
     print(f"replay: {len(estimates)} estimates, position RMSE against Vicon {tracked * 1000:.1f} mm; "
           f"the localizer stand-in's {given * 1000:.1f} mm; the tracker's log: {open(tracker.log).read().count('WARN')} warning(s)")
     assert tracked < given
+    assert tracker.poll() is None, world.logs()
+
+
+def test_a_replayed_log_s_camera_drives_a_landmark_tracker_end_to_end(world, tmp_path):
+    """30 s of robot 1 of the MRCLAM excerpt at 3x real time, its camera's own readings on ``landmarks`` (no
+    stand-in localizer: pose_rate 0) into a tracker whose sensor is the dataset's map: each sample is the log's
+    readings of one stamp, a pose per landmark at its range and bearing, and the tracker's estimate follows Vicon
+    closer than the log's commands integrated from the true start (dead reckoning)."""
+    from geometry_msgs.msg import PoseArray
+
+    from biotrack.data import mrclam
+    from biotrack.ros.messages import compose, range_bearing
+    from biotrack.ros.replay_node import dead_reckoning
+
+    data = mrclam.load(EXCERPT, robots=[1])
+    log, origin = data.robot(1), round(data.start * 1e9)
+    first = log.truth_at(np.array([log.commands[0, 0]]))[0]
+    scenario = tmp_path / "create-camera.toml"  # the replay's filter and camera settings on this map
+    scenario.write_text(biotrack.load_scenario("line-landmarks", {
+        "start": first.tolist(), "filter.Q": [2.79e-6, 2.79e-6, 1.91e-5], "sensor.landmarks": data.landmark_map.tolist(),
+        "sensor.R": [4e-3, 2.09e-4], "sensor.max_range": 20.0, "sensor.field_of_view": 2 * math.pi,
+    }).to_toml())
+    _, _, Odometry = _msgs()
+    estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
+    samples = world.peer.listen(PoseArray, "landmarks")
+    world.peer.listen(Odometry, "odom")  # the replay starts once the peer (and so its listeners) and the tracker are matched
+    tracker = world.start("track", str(scenario), "--ros-args", "-p", "localizer:=true", "-p", "use_sim_time:=true", "-p", "odom_timeout:=2.0")
+    world.wait_for(lambda: world.peer.node.count_subscribers("landmarks") >= 2, "the tracker's subscriptions")
+    replay = world.start("replay", EXCERPT, "--robot", "1", "--duration", "30", "--rate", "3", "--ros-args", "-p", "subscribers:=2",
+                         "-p", "pose_rate:=0")
+    world.wait_for(lambda: replay.poll() is not None, "the end of the replay")
+    assert replay.returncode == 0, world.logs()
+
+    readings = log.readings[log.readings[:, 0] <= 30.0]
+    stamps = np.unique(readings[:, 0])
+    world.wait_for(lambda: len(samples) == len(stamps), "every camera sample", 2.0)
+    assert [_stamp(m) for _, m in samples] == list(origin + np.round(stamps * 1e9).astype(np.int64))
+    rows = data.landmark_index(readings[:, 1])
+    for (_, m), t in zip(samples, stamps):
+        z = range_bearing(m)
+        at = readings[:, 0] == t
+        assert m.header.frame_id == "base_link" and len(z) == len(data.landmarks)
+        np.testing.assert_allclose(z[rows[at]], readings[at, 2:4], rtol=0, atol=1e-12)
+        assert np.isnan(np.delete(z, rows[at], axis=0)).all()
+
+    world.wait_for(lambda: len(estimates) > 100, "the tracker's estimates", 5.0)
+    e_t = np.array([(_stamp(m) - origin) / 1e9 for _, m in estimates])
+    e = np.array([_pose(m) for _, m in estimates])
+    commands = log.commands[log.commands[:, 0] <= 30.0]
+    reckoned = np.array([compose(first, p) for p in dead_reckoning(commands)])
+    at_command = np.searchsorted(commands[:, 0], e_t, side="right") - 1
+    truth = log.truth_at(e_t)[:, :2]
+    tracked = np.sqrt(np.mean(np.sum((e[:, :2] - truth) ** 2, axis=1)))
+    drifted = np.sqrt(np.mean(np.sum((reckoned[at_command, :2] - truth) ** 2, axis=1)))
+    print(f"camera replay: {len(samples)} samples, {len(estimates)} estimates, position RMSE against Vicon {tracked * 1000:.1f} mm; "
+          f"dead reckoning {drifted * 1000:.1f} mm")
+    assert tracked < drifted
     assert tracker.poll() is None, world.logs()
 
 

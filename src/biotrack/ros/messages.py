@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TransformStamped, Twist, TwistStamped
+from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped, PoseWithCovarianceStamped, TransformStamped, Twist, TwistStamped
+from geometry_msgs.msg import Pose as PoseMessage
 from nav_msgs.msg import Odometry
 
 NS = 1_000_000_000
@@ -87,6 +88,35 @@ def pose_with_covariance(ns, frame_id, pose, covariance):
     cov[np.ix_(POSE_AXES, POSE_AXES)] = covariance
     msg.pose.covariance = [float(c) for c in cov.ravel()]
     return msg
+
+
+def point_stamped(ns, frame_id, xy):
+    """A geometry_msgs/PointStamped of a position (x, y): a position sensor's fix."""
+    msg = PointStamped()
+    msg.header.stamp = stamp_msg(ns)
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
+    return msg
+
+
+def landmark_readings(ns, frame_id, readings):
+    """A geometry_msgs/PoseArray of a landmark sensor's sample: one pose per landmark of the map, in its order,
+    at the landmark's position in the robot's frame ``frame_id`` (x ahead, y left), from its range and bearing;
+    NaN where it was not seen. ``readings`` (landmarks, 2): range (m), bearing (rad), NaN where not seen."""
+    msg = PoseArray()
+    msg.header.stamp = stamp_msg(ns)
+    msg.header.frame_id = frame_id
+    for rho, bearing in readings:
+        pose = PoseMessage()
+        pose.position.x, pose.position.y = float(rho * math.cos(bearing)), float(rho * math.sin(bearing))
+        msg.poses.append(pose)
+    return msg
+
+
+def range_bearing(msg):
+    """The (landmarks, 2) ranges and bearings of a ``landmark_readings`` message (NaN where not seen)."""
+    xy = np.array([(p.position.x, p.position.y) for p in msg.poses], dtype=float).reshape(-1, 2)
+    return np.column_stack([np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])])
 
 
 def transform(ns, frame_id, child_frame_id, pose):

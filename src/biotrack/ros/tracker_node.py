@@ -34,6 +34,24 @@ localizer pose (until then, zero commands). A localizer pose stamped before the 
 localizer's latency) is carried to that odometry's time by the odometry's own motion since its stamp
 (its poses in ``odom_frame_id``) and fused there.
 
+The measurement is that of the scenario's sensor (``sensor.type``; the position and landmark sensors need
+``localizer:=true``), one ``Tracker.update`` per message, each late one carried to the last odometry's time:
+
+- ``pose`` (the default): geometry_msgs/PoseWithCovarianceStamped on ``amcl_pose``, as above;
+- ``position`` (a GPS, a motion-capture marker): geometry_msgs/PointStamped on ``position``, the fix
+  (x, y) in ``map_frame_id``, fused with ``sensor.R``; a late fix is carried by the odometry's motion
+  since its stamp, turned by the estimate's heading then;
+- ``landmarks`` (a camera, a lidar's fiducials): geometry_msgs/PoseArray on ``landmarks``, one sample:
+  a pose per landmark of ``sensor.landmarks``, in its order, at the landmark's position in the robot's
+  frame (x ahead, y left: range and bearing are taken from it), NaN (any component) where it was not seen;
+  fused with ``sensor.R``, a landmark after the other; a late sample is moved into the robot's frame at
+  the last odometry by the odometry's motion since its stamp.
+
+Neither reads a pose to start from: the filter starts at the scenario's start estimate (the robot's start
+pose) at the first odometry, t = 0 there, and commands from then on, on the wheels until the first reading;
+after an odometry gap (zero command meanwhile; a reading then is fused with the robot taken as at rest) it
+goes on from where it was, the resumed odometry's twist predicting over the gap as every odometry's does.
+
 ``publish_tf:=true`` broadcasts the estimate on ``/tf`` (tf2_msgs/TFMessage): ``odom_frame_id`` ->
 ``base_frame_id`` (odometry mode), or ``map_frame_id`` -> ``odom_frame_id`` (localizer mode: the
 correction a localizer publishes; run it so where the localizer publishes none).
@@ -44,7 +62,7 @@ import collections
 import math
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
+from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -59,7 +77,7 @@ SETTINGS = {
     "enable_stamped_cmd_vel": Setting(True, "bool", "cmd_vel as geometry_msgs/TwistStamped (false: Twist)"),
     "odom_timeout": Setting(0.5, "duration", "seconds without odometry after which a zero command goes out"),
     "control_rate": Setting(0.0, "rate", "Hz of a control timer (0: a step per odometry message)"),
-    "localizer": Setting(False, "bool", "measure with amcl_pose (PoseWithCovarianceStamped), predict with the odometry's twist"),
+    "localizer": Setting(False, "bool", "measure with the sensor's topic (amcl_pose, position or landmarks), predict with the odometry's twist"),
     "publish_tf": Setting(False, "bool", "broadcast the estimate on /tf"),
     "odom_frame_id": Setting("odom", "name", "the odometry's frame"),
     "base_frame_id": Setting("base_link", "name", "the robot's frame"),
@@ -74,6 +92,19 @@ POSES = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 """amcl_pose: reliable and volatile, which takes amcl's (reliable, transient-local) and a volatile publisher's alike."""
 
 
+MEASURED = {"pose": (PoseWithCovarianceStamped, "amcl_pose"), "position": (PointStamped, "position"), "landmarks": (PoseArray, "landmarks")}
+"""The message and topic of each sensor's readings (localizer mode)."""
+
+
+def _reading_at(sensor, pose):
+    """The reading the position or landmark sensor takes at pose, without noise (the node's warm-up)."""
+    if sensor.type == "position":
+        return pose[0], pose[1]
+    marks = np.asarray(sensor.landmarks) - np.asarray(pose[:2])
+    bearing = np.remainder(np.arctan2(marks[:, 1], marks[:, 0]) - pose[2] + math.pi, math.tau) - math.pi
+    return np.column_stack([np.hypot(marks[:, 0], marks[:, 1]), bearing])
+
+
 class TrackerNode(Node):
     """``biotrack_tracker`` for a scenario (a shipped name or a file) with ``--set`` overrides."""
 
@@ -81,14 +112,22 @@ class TrackerNode(Node):
         super().__init__("biotrack_tracker", context=context, automatically_declare_parameters_from_overrides=True)
         self.scenario, settings = configure(self, scenario, overrides or {}, SETTINGS)
         self.localizer = settings["localizer"]
+        self._sensor = self.scenario.sensor
+        if self._sensor.type != "pose" and not self.localizer:
+            raise ValueError(f"the scenario's {self._sensor.type} sensor measures on its own topic ({MEASURED[self._sensor.type][1]}), "
+                             "predicted with the odometry's twist: run with localizer:=true")
         self._tf = messages.tf_broadcaster(self, settings["publish_tf"], required=True)
         self.tracker = Tracker.from_scenario(self.scenario)
         warm = Tracker.from_scenario(self.scenario)  # load the compiled step now, not at the first odometry
-        warm.step(0.0, self.scenario.start)
-        warm.step(self.scenario.dt, (math.nan, math.nan, math.nan))
+        if self._sensor.type == "pose":
+            warm.step(0.0, self.scenario.start)
+            warm.step(self.scenario.dt, (math.nan, math.nan, math.nan))
         if self.localizer:  # and the objects the asynchronous calls run through
             warm.predict(2 * self.scenario.dt, (0.1, 0.1))
-            warm.update(3 * self.scenario.dt, self.scenario.start, R=self.scenario.noise.R_matrix)
+            if self._sensor.type == "pose":
+                warm.update(3 * self.scenario.dt, self.scenario.start, R=self.scenario.noise.R_matrix)
+            else:
+                warm.update(3 * self.scenario.dt, _reading_at(self._sensor, self.scenario.start))
             warm.command(3 * self.scenario.dt)
         self._stamped = settings["enable_stamped_cmd_vel"]
         self._odom_frame, self._base_frame, self._map_frame = settings["odom_frame_id"], settings["base_frame_id"], settings["map_frame_id"]
@@ -100,7 +139,8 @@ class TrackerNode(Node):
         self._path = self.create_publisher(Path, "~/path", LATCHED)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data)
         if self.localizer:
-            self.create_subscription(PoseWithCovarianceStamped, "amcl_pose", self._on_pose, POSES)
+            kind, topic = MEASURED[self._sensor.type]
+            self.create_subscription(kind, topic, getattr(self, f"_on_{self._sensor.type}"), POSES)
         self._watchdog = self.create_timer(self._timeout, self._on_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rate = settings["control_rate"]
         self._ticks = self.create_timer(1.0 / rate, self._on_tick) if rate else None
@@ -114,7 +154,7 @@ class TrackerNode(Node):
         self._lost = False  # odometry stopped for odom_timeout
         self.done = False
         mode = f"on a {rate:g} Hz timer" if rate else "on each odometry message"
-        source = "amcl_pose (localizer) predicted with odom's twist" if self.localizer else "odom"
+        source = f"{MEASURED[self._sensor.type][1]} ({self._sensor.type}) predicted with odom's twist" if self.localizer else "odom"
         self.get_logger().info(f"scenario {self.scenario.name}: {self.scenario.controller.type} control, filter {self.scenario.filter.type}; "
                                f"measuring {source}; commanding {mode}; cmd_vel as {'TwistStamped' if self._stamped else 'Twist'}")
 
@@ -128,6 +168,9 @@ class TrackerNode(Node):
             return
         self._last = ns
         self._watchdog.reset()
+        if self._lost and self._origin is not None:  # a sensor that reads no pose: the estimate went on through the gap
+            self.get_logger().info("odometry resumed: the estimate goes on from where the robot was held")
+            self._lost = False
         if self.localizer:
             return self._on_wheel_odometry(ns, msg)
         if self._origin is None:
@@ -161,6 +204,12 @@ class TrackerNode(Node):
         if self._origin is None and not (self.localizer and self._odometry):
             if self._lost:
                 self.get_logger().warning("still no odometry: the robot is held stopped", throttle_duration_sec=5.0)
+            return
+        if not self._sensor.reads_pose:  # nothing to start afresh from: the estimate goes on, the robot at rest meanwhile
+            if not self._lost:
+                self._lost, self._twist = True, (0.0, 0.0)
+                self._send(0.0, 0.0, self.get_clock().now().nanoseconds)
+            self.get_logger().warning(f"no odometry for {self._timeout:g} s: zero command sent", throttle_duration_sec=1.0)
             return
         self._origin = self._latest = self._time = self._last = None
         self._odometry.clear()
@@ -207,10 +256,14 @@ class TrackerNode(Node):
         pose = messages.pose_of(msg)
         if all(math.isfinite(c) for c in pose):
             self._odometry.append((ns, pose))
-        if self._origin is None:  # no localizer pose yet: held stopped
-            self._send(0.0, 0.0, ns)
-            self.get_logger().info("waiting for the localizer's first pose on amcl_pose: zero command", throttle_duration_sec=5.0)
-            return
+        if self._origin is None:
+            if self._sensor.reads_pose:  # no localizer pose yet: held stopped
+                self._send(0.0, 0.0, ns)
+                self.get_logger().info("waiting for the localizer's first pose on amcl_pose: zero command", throttle_duration_sec=5.0)
+                return
+            self._begin(ns)  # a sensor that reads no pose: the filter starts at the scenario's start estimate, here
+            self._time = ns
+            self.tracker.predict(0.0)
         v, w = msg.twist.twist.linear.x, msg.twist.twist.angular.z
         if not (math.isfinite(v) and math.isfinite(w)):
             self.get_logger().warning(f"odometry twist ({v}, {w}) is not finite: predicted with the last command", throttle_duration_sec=1.0)
@@ -244,15 +297,35 @@ class TrackerNode(Node):
             self.get_logger().warning(f"a localizer pose that is not finite, {z}: ignored", throttle_duration_sec=1.0)
             return
         R = self._covariance(R)
-        if R is None:
+        if R is not None:
+            self._fuse(ns, z, self._carried, R=R)
+
+    def _on_position(self, msg):
+        z = (msg.point.x, msg.point.y)
+        if not all(math.isfinite(c) for c in z):
+            self.get_logger().warning(f"a position fix that is not finite, {z}: ignored", throttle_duration_sec=1.0)
             return
+        self._fuse(messages.stamp_ns(msg.header.stamp), z, self._carried_position)
+
+    def _on_landmarks(self, msg):
+        z = messages.range_bearing(msg)
+        marks = len(self._sensor.landmarks)
+        if len(z) != marks:
+            self.get_logger().warning(f"a landmark sample of {len(z)} poses, the map has {marks} landmarks (a pose each, NaN where not seen): "
+                                      "ignored", throttle_duration_sec=1.0)
+            return
+        z[~np.isfinite(z).all(axis=1)] = np.nan
+        self._fuse(messages.stamp_ns(msg.header.stamp), z, self._carried_landmarks)
+
+    def _fuse(self, ns, z, carry, R=None):
+        """Fuse the reading z stamped ns (a late one carried to the last odometry's time by ``carry``)."""
         if self._origin is None:
             self._begin(ns)
             self._time = ns
         elif ns < self._time:  # late (a localizer's latency): carried forward to the last odometry by the wheels' motion
-            carried = self._carried(ns, z)
+            carried = self._moved(ns, z, carry)
             if carried is None:
-                self.get_logger().warning(f"a localizer pose {(self._time - ns) / messages.NS:.3f} s older than the last odometry, from before "
+                self.get_logger().warning(f"a reading {(self._time - ns) / messages.NS:.3f} s older than the last odometry, from before "
                                           "the odometry kept: ignored", throttle_duration_sec=1.0)
                 return
             z, ns = carried, self._time
@@ -297,11 +370,31 @@ class TrackerNode(Node):
         step = messages.relative(p0, p1)
         return messages.compose(p0, (a * step[0], a * step[1], a * step[2]))
 
-    def _carried(self, ns, z):
+    def _moved(self, ns, z, carry):
+        """``carry(z, motion)`` with the odometry's motion from stamp ns to the last odometry (in the robot's
+        frame at ns); None where the odometry kept does not reach back to ns."""
         then, now = self._odometry_at(ns), self._odometry_at(self._time)
         if then is None or now is None:
             return None
-        return messages.compose(z, messages.relative(then, now))
+        return carry(z, messages.relative(then, now))
+
+    @staticmethod
+    def _carried(z, motion):
+        """A pose moved on by the robot's motion since it."""
+        return messages.compose(z, motion)
+
+    def _carried_position(self, z, motion):
+        """A position moved on by the robot's motion since it, turned by the estimate's heading then."""
+        estimate = self.tracker.estimate
+        heading = 0.0 if estimate is None else estimate[2] - motion[2]
+        return messages.compose((z[0], z[1], heading), motion)[:2]
+
+    @staticmethod
+    def _carried_landmarks(z, motion):
+        """Ranges and bearings seen from the robot's pose after the motion (NaN stays NaN)."""
+        xy = z[:, 0:1] * np.column_stack([np.cos(z[:, 1]), np.sin(z[:, 1])])
+        moved = np.array([messages.relative(motion, (x, y, 0.0))[:2] for x, y in xy]).reshape(-1, 2)
+        return np.column_stack([np.hypot(moved[:, 0], moved[:, 1]), np.arctan2(moved[:, 1], moved[:, 0])])
 
     def _publish_correction(self, ns, odometry_pose):
         """map -> odom on /tf: the estimate (in map) composed with the inverse of the odometry's pose (in odom)."""
