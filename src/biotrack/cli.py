@@ -163,21 +163,29 @@ def entry():
     except click.ClickException as exc:
         exc.show()
         code = exc.exit_code
-    except SystemExit as exc:
-        code = exc.code
+    except SystemExit as exc:  # the command's own end: an interrupted one ends the process at once
+        if exc.code in (130, 143):
+            _end_now(exc.code)
+        raise
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    code = code if isinstance(code, int) else 0
-    if code in (130, 143):
+    if code == 130:
         _end_now(code)
-    sys.exit(code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 def _end_now(code):
     """End an interrupted command's process at once: its work was stopped and what it was writing dropped
     (every output is staged in a ``with`` block, already left). The interpreter's own exit would still
     tear down every module (numba's, LLVM's: most of a second of CPU) and join the threads of a process
-    pool that was ended, unbounded."""
+    pool that was ended, unbounded. multiprocessing's own clean-up is kept (its finalizers of priority >= 0,
+    which its exit hook runs first: each bounded), or its resource tracker reports the pool's semaphores as
+    leaked on stderr."""
+    import multiprocessing.util
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(Exception):
+        multiprocessing.util._run_finalizers(0)
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
