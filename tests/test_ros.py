@@ -135,13 +135,11 @@ def offline(require):
         tracker.predict(0.02, (0.1, 0.1))  # the localizer's calls (through the objects)
         tracker.update(0.03, (0.0, -0.8, 0.0), R=np.eye(3) * 1e-4)
         tracker.command(0.03)
-    from biotrack.ros.tracker_node import _reading_at
-
     for name in ("circle-position", "line-landmarks"):  # the other sensors' localizer calls
         sc = biotrack.load_scenario(name)
         tracker = biotrack.Tracker.from_scenario(sc)
         tracker.predict(0.02, (0.1, 0.1))
-        tracker.update(0.03, _reading_at(sc.sensor, sc.start))
+        tracker.update(0.03, sc.sensor.kind.expected(sc.sensor, np.array([sc.start]))[0])
         tracker.command(0.03)
     return {"circle-1": biotrack.simulate("circle-1"), "circle-noise": biotrack.simulate("circle-noise")}
 
@@ -657,6 +655,27 @@ def _localizer_pose(ns, pose, covariance):
     return pose_with_covariance(ns, "map", pose, covariance)
 
 
+def _odometry_poses(v, w, steps, slip=1.0):
+    """The wheel odometry's poses over ``steps`` steps of 10 ms: the speeds v, w (read ``slip`` times too fast)
+    integrated in the odometry's own frame from its origin (REP-105's odom)."""
+    poses = [(0.0, 0.0, 0.0)]
+    for k in range(steps):
+        x, y, th = poses[-1]
+        poses.append((x + slip * v[k] * 0.01 * math.cos(th), y + slip * v[k] * 0.01 * math.sin(th), th + slip * w[k] * 0.01))
+    return poses
+
+
+def _as_the_local_tracker(world, cmds, estimates, expected_cmds, expected_estimates):
+    """Assert that the node's commands and its estimates (in map) are those of the local Tracker fed the same
+    calls; returns the commands heard."""
+    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds]
+    np.testing.assert_allclose(got, expected_cmds, rtol=1e-9, atol=1e-12)
+    world.wait_for(lambda: len(estimates) >= len(expected_estimates), "the last estimate", 2.0)
+    np.testing.assert_allclose([_pose(m) for _, m in estimates], expected_estimates, rtol=1e-9, atol=1e-12)
+    assert {m.header.frame_id for _, m in estimates} == {"map"}
+    return got
+
+
 def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_amcl_pose(world, offline, require):
     """The node's commands and estimates are those of a local Tracker fed the same predict / update / command
     calls: each odometry's twist predicts, each amcl_pose (R its covariance; all zero: noise.R) corrects, a
@@ -683,10 +702,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
     truth, v, w = run.true_pose[0], run.v[0], run.w[0]
     rng = np.random.default_rng(7)
     slip = 1.03  # the wheels read 3% fast: the odometry drifts from the truth, the localizer does not
-    odom_pose = [(0.0, 0.0, 0.0)]
-    for k in range(120):  # the odometry's pose: its twist integrated in its own frame (REP-105's odom)
-        x, y, th = odom_pose[-1]
-        odom_pose.append((x + slip * v[k] * 0.01 * math.cos(th), y + slip * v[k] * 0.01 * math.sin(th), th + slip * w[k] * 0.01))
+    odom_pose = _odometry_poses(v, w, 120, slip)
     sigma = {0: 0.02, 20: 0.1, 40: 0.01, 60: 0.05, 80: 0.03, 100: 0.02}
     zero_cov, bad_cov, late = 60, 80, 100  # all-zero covariance (noise.R), not positive definite (refused), stamped 3 steps back
 
@@ -733,11 +749,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
             send_pose(k)
         if k + 1 < 120:
             send_odometry(k + 1)
-    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds]
-    np.testing.assert_allclose(got, expected_cmds, rtol=1e-9, atol=1e-12)
-    world.wait_for(lambda: len(estimates) >= len(expected_estimates), "the last estimate", 2.0)
-    np.testing.assert_allclose([_pose(m) for _, m in estimates], expected_estimates, rtol=1e-9, atol=1e-12)
-    assert {m.header.frame_id for _, m in estimates} == {"map"}
+    got = _as_the_local_tracker(world, cmds, estimates, expected_cmds, expected_estimates)
     final = np.hypot(*(expected_estimates[-1][:2] - truth[119][:2]))
     dead_reckoned = compose(truth[0], odom_pose[119])  # the odometry alone, from the true start
     drift = np.hypot(dead_reckoned[0] - truth[119][0], dead_reckoned[1] - truth[119][1])
@@ -777,10 +789,7 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
                    "the tracker's topics")
     run = offline["circle-noise"]  # its robot's path (circle-position's reference is circle-noise's)
     truth, v, w = run.true_pose[0], run.v[0], run.w[0]
-    odom_pose = [(0.0, 0.0, 0.0)]
-    for k in range(150):
-        x, y, th = odom_pose[-1]
-        odom_pose.append((x + v[k] * 0.01 * math.cos(th), y + v[k] * 0.01 * math.sin(th), th + w[k] * 0.01))
+    odom_pose = _odometry_poses(v, w, 150)
     rng = np.random.default_rng(3)
     late = 90
     local = biotrack.Tracker.from_scenario("circle-position")
@@ -816,11 +825,7 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
             send_fix(k)
         if k + 1 < 150:
             send_odometry(k + 1)
-    got = [(m.twist.linear.x, m.twist.angular.z) for _, m in cmds]
-    np.testing.assert_allclose(got, expected_cmds, rtol=1e-9, atol=1e-12)
-    world.wait_for(lambda: len(estimates) >= len(expected_estimates), "the last estimate", 2.0)
-    np.testing.assert_allclose([_pose(m) for _, m in estimates], expected_estimates, rtol=1e-9, atol=1e-12)
-    assert {m.header.frame_id for _, m in estimates} == {"map"}
+    _as_the_local_tracker(world, cmds, estimates, expected_cmds, expected_estimates)
     assert tracker.poll() is None, world.logs()
 
 

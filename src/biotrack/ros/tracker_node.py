@@ -96,15 +96,6 @@ MEASURED = {"pose": (PoseWithCovarianceStamped, "amcl_pose"), "position": (Point
 """The message and topic of each sensor's readings (localizer mode)."""
 
 
-def _reading_at(sensor, pose):
-    """The reading the position or landmark sensor takes at pose, without noise (the node's warm-up)."""
-    if sensor.type == "position":
-        return pose[0], pose[1]
-    marks = np.asarray(sensor.landmarks) - np.asarray(pose[:2])
-    bearing = np.remainder(np.arctan2(marks[:, 1], marks[:, 0]) - pose[2] + math.pi, math.tau) - math.pi
-    return np.column_stack([np.hypot(marks[:, 0], marks[:, 1]), bearing])
-
-
 class TrackerNode(Node):
     """``biotrack_tracker`` for a scenario (a shipped name or a file) with ``--set`` overrides."""
 
@@ -127,7 +118,7 @@ class TrackerNode(Node):
             if self._sensor.type == "pose":
                 warm.update(3 * self.scenario.dt, self.scenario.start, R=self.scenario.noise.R_matrix)
             else:
-                warm.update(3 * self.scenario.dt, _reading_at(self._sensor, self.scenario.start))
+                warm.update(3 * self.scenario.dt, self._sensor.kind.expected(self._sensor, np.array([self.scenario.start]))[0])
             warm.command(3 * self.scenario.dt)
         self._stamped = settings["enable_stamped_cmd_vel"]
         self._odom_frame, self._base_frame, self._map_frame = settings["odom_frame_id"], settings["base_frame_id"], settings["map_frame_id"]
