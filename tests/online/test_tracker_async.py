@@ -106,3 +106,33 @@ def test_update_with_the_readings_own_R_is_the_filter_with_that_R():
     assert not np.allclose(default.covariance, fresh.covariance)
     with pytest.raises(ValueError, match="R must be finite"):
         given.update(r.time[200], r.measurement[0, 200], R=np.full((3, 3), np.nan))
+
+
+def test_update_predicts_with_the_last_input_given_not_the_last_command():
+    """Once ``predict(t, u)`` has given an input (the odometry), ``update`` and ``command`` predict with it up to
+    their time, not with the command last sent (which the robot may not follow); before one is given, with the command."""
+    sc = biotrack.load_scenario("circle-noise")
+    r = biotrack.simulate(sc, runs=[0])
+    z0, z1 = r.measurement[0, 0], r.measurement[0, 10]
+    odometry = (0.3, 0.1)
+    fed, by_hand = biotrack.Tracker.from_scenario(sc, gate_probability=None), biotrack.Tracker.from_scenario(sc, gate_probability=None)
+    for tracker in (fed, by_hand):
+        tracker.update(0.0, z0)
+        sent = tracker.command(0.0)
+        tracker.predict(0.05, odometry)
+    assert sent != odometry
+    fed.update(0.1, z1)  # predicted over (0.05, 0.1] with the odometry
+    by_hand.predict(0.1, odometry)
+    by_hand.update(0.1, z1)
+    np.testing.assert_array_equal(fed.estimate, by_hand.estimate)
+    np.testing.assert_array_equal(fed.covariance, by_hand.covariance)
+    commanded = biotrack.Tracker.from_scenario(sc, gate_probability=None)  # no input given: the command sent
+    commanded.update(0.0, z0)
+    u = commanded.command(0.0)
+    by_command = biotrack.Tracker.from_scenario(sc, gate_probability=None)
+    by_command.update(0.0, z0)
+    by_command.command(0.0)
+    by_command.predict(0.1, u)
+    commanded.update(0.1, z1)
+    by_command.update(0.1, z1)
+    np.testing.assert_array_equal(commanded.estimate, by_command.estimate)

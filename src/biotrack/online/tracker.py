@@ -10,8 +10,9 @@ objects, in the same order (``cycle.estimate_objects``, then ``cycle.command_obj
 
 Readings that come at their own times, of any sensor (``biotrack.sensors``: a landmark reading, a GPS
 fix), take the asynchronous form instead: ``update(t, z, sensor=...)`` predicts to t with the last
-command and corrects with z, ``predict(t, u)`` advances the estimate with an input of one's own (the
-wheel odometry), ``command(t)`` gives the command from the estimate at t; ``step(t, z)`` is
+input and corrects with z, ``predict(t, u)`` advances the estimate with an input of one's own (the
+wheel odometry; once one is given, the input the tracker predicts with until the next), ``command(t)``
+gives the command from the estimate at t; ``step(t, z)`` is
 ``update(t, z)`` then ``command(t)``. They run through the objects (a compiled tracker hands its state
 over to them at the first such call).
 
@@ -224,6 +225,7 @@ class Tracker:
         self._t = None
         self._t_command = None  # the time of the last command (the asynchronous calls)
         self._u = None
+        self._input = None  # the last input given to ``predict`` (None: none yet, the commands drive the prediction)
         self._state = self._controller.initial_state(1)
         self._status = None
         self._stopped = False
@@ -421,7 +423,8 @@ class Tracker:
         self._reacquired, self._reacquisitions = int(s[online.REACQUIRED]), int(s[online.REACQUISITIONS])
 
     def _advance(self, t, u=None):
-        """The belief predicted from the time of the last call to t with u (runs, 2; default the last command)."""
+        """The belief predicted from the time of the last call to t with u (runs, 2; default the last input
+        given to ``predict``, or, before one is, the last command)."""
         t = _time(t)
         if self._t is not None:
             dt = t - self._t
@@ -429,7 +432,10 @@ class Tracker:
                 raise ValueError(f"t must not go back: {t!r} s after {self._t!r} s")
             if dt > 0 and self._belief is not None:
                 check_time_step(dt)
-                u = (np.zeros((1, 2)) if self._u is None else self._u) if u is None else u
+                if u is None:
+                    u = self._input if self._input is not None else self._u
+                if u is None:  # no command yet: at rest
+                    u = np.zeros((1, 2))
                 self._belief = _over(self._filter, dt / self.dt).predict_state(self._belief, u, dt)
         elif self._start is not None and self._belief is None:  # the first call: the filter starts at the start pose
             self._belief = self._filter.start(self._start[None], self._P0[None], seed=self.seed, runs=[0])
@@ -438,7 +444,9 @@ class Tracker:
 
     def predict(self, t: float, u=None):
         """Advance the estimate to time t (s) with the input u = (v, w) over the time since the last call
-        (the wheel odometry, say; default: the last command sent). Returns the estimate."""
+        (the wheel odometry, say; default: the last input given, or, before one is, the last command sent).
+        The input given is the one ``update`` and ``command`` then predict with until the next: the last
+        known motion of the robot, rather than a command it may not have followed. Returns the estimate."""
         with self._lock:
             self._to_objects()
             if u is not None:
@@ -447,11 +455,13 @@ class Tracker:
                     raise ValueError(f"u must be an input (v, w) of two finite numbers, got {u!r}")
                 u = u[None]
             self._advance(t, u)
+            if u is not None:
+                self._input = u
             return self.estimate
 
     def update(self, t: float, z, sensor: "SensorConfig | None" = None, R=None):
         """Correct the estimate with the reading z that ``sensor`` (a ``SensorConfig``; default the
-        tracker's own) took at time t (s): first predicted to t with the last command, then corrected,
+        tracker's own) took at time t (s): first predicted to t with the last input (``predict``), then corrected,
         part by part (a landmark sensor's z is (landmarks, 2), NaN where a landmark was not seen). The
         filter takes the sensor's h and the covariance of its reading (its ``R``; ``noise.R``, which the
         pose sensor does not carry, is the filter's), or ``R``, that of this one reading (a localizer's
