@@ -23,7 +23,7 @@ from biotrack.cli import main
 from biotrack.control import CommandLimits
 from biotrack.plants import Disturbance
 from biotrack.plants.config import PLANT_TYPES, PlantConfig
-from biotrack.plants.faults import FaultsConfig
+from biotrack.sensors.faults import FaultsConfig
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig
 from biotrack.sensors.odometry import OdometryConfig

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import biotrack
 from biotrack.cli import main
 from biotrack.control import CommandLimits
-from biotrack.plants.faults import FaultsConfig
+from biotrack.sensors.faults import FaultsConfig
 from biotrack.plants.kinematic import Disturbance
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig, parse_value

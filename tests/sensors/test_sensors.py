@@ -135,7 +135,6 @@ def test_a_sensor_samples_on_its_own_clock():
     ({"sensor.delay": 0.015}, "sensor.delay must be a whole number of steps dt"),
     ({"sensor.correlation_time": -1.0}, "sensor.correlation_time must be a time >= 0"),
     ({"sensor.type": "position", "sensor.R": 1e-4, "filter.type": "none"}, "the position sensor needs a filter"),
-    ({"sensor.rate": 10.0, "faults.dropout_probability": 0.1}, "faults.* are injected into the pose sensor read every step"),
     ({"sensor.type": "position", "sensor.R": 1e-4, "filter.R": [1e-4, 1e-4, 1e-4]}, "filter.R must be a number, 2 variances or a 2x2 matrix"),
 ])
 def test_a_bad_sensor_key_is_refused_naming_it(keys, message):

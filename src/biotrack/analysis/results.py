@@ -72,7 +72,7 @@ class SimResult:
     ``measurement_status`` (runs, steps + 1), int8, holds the ``StepStatus`` flags of each filter step
     (what was done with that measurement: used, partial, missing, rejected, plus repaired); the first
     measurement, which starts the filter, is "used". ``injected_faults`` (runs, steps + 1), int8, holds
-    the flags of the sensor faults injected into each measurement (``biotrack.plants.faults``: OUTLIER,
+    the flags of the sensor faults injected into each measurement (``biotrack.sensors.faults``: OUTLIER,
     DROPOUT, STUCK, BIAS), or is None when the scenario injects none. ``plant_signals`` holds the
     plant's extra signals per control step, {name: (runs, steps)} (``biotrack.plants.protocol``).
     ``readings`` (runs, steps + 1, parts, m) holds what a sensor other than the thesis's read, each sample's

@@ -1,6 +1,5 @@
-"""The true robot the loop drives: the plant protocol, the kinematic plant with its disturbances, sensor faults."""
+"""The true robot the loop drives: the plant protocol, the kinematic plant with its disturbances."""
 
-from .faults import FaultsConfig
 from .kinematic import Disturbance, KinematicPlant
 
-__all__ = ["Disturbance", "FaultsConfig", "KinematicPlant"]
+__all__ = ["Disturbance", "KinematicPlant"]

@@ -42,11 +42,11 @@ from ..estimation.models import sensor_models
 from ..geometry import wrap_angle
 from ..plants.config import PlantConfig
 from ..plants.drivetrain import Body
-from ..plants.faults import FaultsConfig
 from ..plants.kinematic import Disturbance, KinematicPlant
 from ..references import REFERENCE_TYPES, Reference
 from ..robot import DifferentialDrive
 from ..sensors import SensorConfig
+from ..sensors.faults import FaultsConfig
 from ..sensors.odometry import OdometryConfig
 from . import bounds, presets
 
@@ -510,10 +510,6 @@ class Scenario:
         if not self.sensor.reads_pose and self.filter.type == "none":
             raise ValueError(f"filter.type 'none' runs the controller on the raw reading, which must be the pose; "
                              f"the {self.sensor.type} sensor needs a filter")
-        if self.faults.active and not self.sensor.is_thesis:
-            raise ValueError("faults.* are injected into the pose sensor read every step, white and on time; "
-                             f"this sensor is {self.sensor.type!r} (rate {self.sensor.rate:g}, delay {self.sensor.delay:g}, "
-                             f"correlation_time {self.sensor.correlation_time:g})")
         bounds.check_scenario(self)
         if any(self.disturbance.kick) and self.disturbance.kick_time > self.T:
             raise ValueError(f"disturbance.kick_time must not exceed T, got {self.disturbance.kick_time!r} and T = {self.T!r}")

@@ -27,6 +27,7 @@ from ..checks import check_covariance
 from ..geometry import TWO_PI
 from ..noise.pcg64 import run_state, seed_words
 from . import compiled, landmarks, pose, position
+from .faults import ACTIVE, FaultsConfig, fault_streams
 
 KINDS = {module.NAME: module for module in (pose, position, landmarks)}
 """The sensor kinds by ``sensor.type``."""
@@ -34,7 +35,7 @@ MAX_LANDMARKS = 64
 """The most landmarks a map may have."""
 STREAM = 7
 """The sensor's own random stream of a run, spawn_key (run, STREAM) (beside the world's, ``sim.cycle``, and
-the faults', ``plants.faults``)."""
+the faults', ``sensors.faults``)."""
 
 
 def kind_module(name):
@@ -157,21 +158,28 @@ class SensorConfig:
 
 
 class Readings:
-    """The readings of a batch of runs, sample by sample: z = h(p) + e where the sensor sees (``compiled.read``).
+    """The readings of a batch of runs, sample by sample: z = h(p) + e where the sensor sees, with the
+    faults the scenario injects (``compiled.sample``).
 
-    Each run draws its errors from its own stream (``compiled``), so run i reads the same numbers alone
-    as in any batch, and as in the compiled cycle; a reading not taken (not due, or a landmark not seen)
-    is NaN.
+    Each run draws its errors and faults from its own streams (``compiled``, ``faults``), so run i reads the
+    same numbers alone as in any batch, and as in the compiled cycle; a reading not taken (not due, a
+    landmark not seen, or dropped) is NaN. ``flags`` holds the fault flags of the last sample read (runs,).
     """
 
-    def __init__(self, config: SensorConfig, R, dof, seed, run_ids, steps, dt):
-        self.config, self.kind = config, config.kind
+    def __init__(self, config: SensorConfig, R, dof, seed, run_ids, steps, dt, faults: "FaultsConfig | None" = None):
+        self.config, self.kind, self.dt = config, config.kind, dt
         self.due, self.coefficient = schedule(config, steps, dt)
         self.params, self.marks = compiled.params(config, R, dof), compiled.marks(config)
+        self.faults = (FaultsConfig() if faults is None else faults).params(dt)
         words = seed_words(seed)
         self.gens = np.array([run_state(words, int(run), STREAM) for run in run_ids], dtype=np.uint64).reshape(-1, 4)
+        self.fault_gens = np.zeros((len(run_ids), 3, 4), dtype=np.uint64)
+        if self.faults[ACTIVE]:
+            self.fault_gens[:] = [fault_streams(words, int(run), steps + 1) for run in run_ids]
         self.parts, m = len(config.parts()), self.kind.SIZE
         self.errors = np.zeros((self.parts * m, len(run_ids)))
+        self.held = np.full((self.parts * m, len(run_ids)), np.nan)
+        self.flags = np.zeros(len(run_ids), dtype=np.int8)
 
     @property
     def shape(self):
@@ -179,13 +187,16 @@ class Readings:
         return self.parts, self.kind.SIZE
 
     def read(self, k, poses):
-        """The sample of step k from the true poses (runs, 3): (runs, parts, m), NaN where none is taken."""
+        """The sample of step k (time k dt) from the true poses (runs, 3): (runs, parts, m), NaN where none is taken."""
         runs = poses.shape[0]
+        self.flags = np.zeros(runs, dtype=np.int8)
         if not self.due[k]:
             return np.full((runs, *self.shape), np.nan)
-        out = np.empty((self.parts * self.kind.SIZE, runs))
-        compiled.read_all(self.kind.KIND, self.params, self.marks, np.ascontiguousarray(poses, dtype=float), float(self.coefficient[k]),
-                          self.gens, self.errors, out)
+        out, flags = np.empty((self.parts * self.kind.SIZE, runs)), np.zeros(runs, dtype=np.int64)
+        t = -math.inf if k == 0 else k * self.dt  # the first sample starts the filter: no fault touches it
+        compiled.sample_all(self.kind.KIND, self.params, self.marks, self.faults, np.ascontiguousarray(poses, dtype=float), t,
+                            float(self.coefficient[k]), self.gens, self.fault_gens, self.errors, out, self.held, flags)
+        self.flags = flags.astype(np.int8)
         return np.ascontiguousarray(out.T).reshape(runs, *self.shape)
 
 

@@ -2,10 +2,11 @@
 stream, made Gauss-Markov and heavy-tailed, scaled by the square root of R and added to h (each kind's
 own, ``pose``, ``position``, ``landmarks``), NaN where a part is not seen.
 
-``read`` is the one copy: the compiled cycle calls it for each lane at the steps a sample is due, and
-``sensors.Readings`` (the object path) for each run. A run's errors come from
-PCG64(SeedSequence(seed, spawn_key=(run, STREAM))) in numpy's order: the sample's parts x m standard
-normals, then, with tails, one chi-square per part.
+``sample`` is the one copy of a reading with its faults (``sensors.faults``), around ``read``: the
+compiled cycle calls it for each lane at the steps a sample is due, and ``sensors.Readings`` (the object
+path) for each run. A run's errors come from PCG64(SeedSequence(seed, spawn_key=(run, STREAM))) in
+numpy's order: the sample's parts x m standard normals, then, with tails, one chi-square per part; its
+faults from their own stream (``faults.fault_streams``), one draw of each kind a sample.
 """
 
 import math
@@ -15,7 +16,7 @@ import numpy as np
 from .._jit import jit, jit_inline, jit_piece
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import chisquare, standard_normal
-from . import landmarks, position
+from . import faults, landmarks, position
 from . import pose as pose_sensor
 
 POSE, POSITION, LANDMARKS = pose_sensor.KIND, position.KIND, landmarks.KIND
@@ -94,9 +95,57 @@ def read(kind, S, marks, pose, a, gen, e, out, j):
     return gen
 
 
+@jit_piece
+def sample(kind, S, marks, Q, pose, t, a, gen, fault_gens, e, out, held, j):
+    """``read`` with the faults Q (``sensors.faults`` slots) of a sample taken at time t (-inf: the first,
+    which starts the filter: its fault draws are made and it is left alone). The bias and outlier offset
+    the pose the sensor reads from; a stuck sensor repeats column j of ``held`` (parts * m, robots: the
+    last sample before ``stuck_from``, kept here); a dropped sample is NaN. Returns (gen, fault_gens,
+    fault flags)."""
+    flags, dropped = 0, False
+    active = Q[faults.ACTIVE] != 0.0
+    if active:
+        o, flags, dropped, fault_gens = faults.draw(Q, t, fault_gens)
+        if t == -math.inf:
+            flags, dropped = 0, False
+        else:
+            pose = (pose[0] + o[0], pose[1] + o[1], wrap_scalar(pose[2] + o[2]))
+    gen = read(kind, S, marks, pose, a, gen, e, out, j)
+    if active:
+        rows = int(S[M] * S[PARTS])
+        if faults.stuck(Q, t):
+            for q in range(rows):
+                out[q, j] = held[q, j]
+            flags |= faults.STUCK
+        if dropped:
+            for q in range(rows):
+                out[q, j] = np.nan
+            flags |= faults.DROPOUT
+        if t < Q[faults.STUCK_FROM]:
+            for q in range(rows):
+                held[q, j] = out[q, j]
+    return gen, fault_gens, flags
+
+
+@jit_inline
+def _gen(a, i, r):
+    return a[i, r, 0], a[i, r, 1], a[i, r, 2], a[i, r, 3]
+
+
+@jit_inline
+def _put_gen(a, i, r, g):
+    a[i, r, 0], a[i, r, 1], a[i, r, 2], a[i, r, 3] = g
+
+
 @jit
-def read_all(kind, S, marks, poses, a, gens, e, out):
-    """``read`` for every run: poses (runs, 3), generators (runs, 4), errors and readings (parts * m, runs)."""
+def sample_all(kind, S, marks, Q, poses, t, a, gens, fault_gens, e, out, held, flags):
+    """``sample`` for every run: poses (runs, 3), generators (runs, 4) and fault generators (runs, 3, 4)
+    advanced in place, errors, readings and held samples (parts * m, runs), the fault flags into flags (runs,)."""
     for j in range(poses.shape[0]):
-        g = read(kind, S, marks, (poses[j, 0], poses[j, 1], poses[j, 2]), a, (gens[j, 0], gens[j, 1], gens[j, 2], gens[j, 3]), e, out, j)
+        fg = (_gen(fault_gens, j, 0), _gen(fault_gens, j, 1), _gen(fault_gens, j, 2))
+        g, fg, flags[j] = sample(kind, S, marks, Q, (poses[j, 0], poses[j, 1], poses[j, 2]), t, a, (gens[j, 0], gens[j, 1], gens[j, 2], gens[j, 3]),
+                                 fg, e, out, held, j)
         gens[j, 0], gens[j, 1], gens[j, 2], gens[j, 3] = g
+        _put_gen(fault_gens, j, 0, fg[0])
+        _put_gen(fault_gens, j, 1, fg[1])
+        _put_gen(fault_gens, j, 2, fg[2])

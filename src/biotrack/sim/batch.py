@@ -25,9 +25,10 @@ from ..estimation.health import MISSING, STOPPED, USED
 from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
 from ..sensors import compiled as sensors
-from ..sensors import odometry
+from ..sensors import faults, odometry
 from ..sensors.base import STREAM as SENSOR_STREAM
 from ..sensors.base import schedule
+from ..sensors.faults import fault_streams
 from . import cycle, kinds, streaming
 
 
@@ -58,6 +59,7 @@ class SensorLoop(NamedTuple):
     coefficient: np.ndarray  # each sample's Gauss-Markov coefficient (steps + 1,)
     start: tuple  # the filter's first estimate: the start pose and the estimate's offset
     odometry: tuple  # ``sensors.odometry`` slots: the filter predicts with the wheels' odometry when ``filter.input`` says so
+    faults: np.ndarray  # ``sensors.faults`` slots: the faults of its readings
 
 
 @jit
@@ -230,6 +232,20 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
             status_[j] = (status_[j] & ~MISSING) | status
 
 
+@jit_inline
+def _take_fault_gens(a, j):
+    """Lane j's fault streams (``sensors.faults.fault_streams``) from a (lanes, 3, 4)."""
+    return ((a[j, 0, 0], a[j, 0, 1], a[j, 0, 2], a[j, 0, 3]), (a[j, 1, 0], a[j, 1, 1], a[j, 1, 2], a[j, 1, 3]),
+            (a[j, 2, 0], a[j, 2, 1], a[j, 2, 2], a[j, 2, 3]))
+
+
+@jit_inline
+def _put_fault_gens(a, j, g):
+    a[j, 0, 0], a[j, 0, 1], a[j, 0, 2], a[j, 0, 3] = g[0]
+    a[j, 1, 0], a[j, 1, 1], a[j, 1, 2], a[j, 1, 3] = g[1]
+    a[j, 2, 0], a[j, 2, 1], a[j, 2, 2], a[j, 2, 3] = g[2]
+
+
 @jit_piece
 def _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w):
     """Every lane's wheel odometry of step k (``sensors.odometry``) into uo_v, uo_w: the input the filter predicts with."""
@@ -260,7 +276,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     # ``sensor_kind != THESIS_SENSOR`` is written out at each branch: a comparison of two constants, which numba
     # prunes before compiling (a flag computed from it would not be), so the thesis's loop compiles none of the rest
     size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 1
-    r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream
+    r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream,
+    s_held, sfgen = np.empty((size, B)), np.zeros((B, 3, 4), dtype=np.uint64)  # the sample a stuck sensor repeats, the faults' streams
+    sensor_faults = sensor_kind != THESIS_SENSOR and Sn.faults[faults.ACTIVE] != 0.0
     lag = int(Sn.odometry[odometry.LAG]) if use_odometry else 0
     ring, ogen, uo_v, uo_w = np.zeros((2 * lag + 2, B)), np.empty((B, 4), dtype=np.uint64), np.empty(B), np.empty(B)  # the odometry's
     physical = W.state_size > signals.FIRST
@@ -277,12 +295,12 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     acc = np.empty((streaming.SLOTS, B))
     # the loop works on borrowed views (no atomic reference counts as they pass into the pieces), the owners kept to the end
     owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc,
-              r_, e_, sgen, ring, ogen, uo_v, uo_w)
+              r_, e_, sgen, s_held, sfgen, ring, ogen, uo_v, uo_w)
     p_, z_, x_, lam_, held_, P_ = borrowed(p_), borrowed(z_), borrowed(x_), borrowed(lam_), borrowed(held_), borrowed(P_)
     x_before, P_before, law_s, v_, w_ = borrowed(x_before), borrowed(P_before), borrowed(law_s), borrowed(v_), borrowed(w_)
     status_, extra_, flags_, stopped_, exact_ = borrowed(status_), borrowed(extra_), borrowed(flags_), borrowed(stopped_), borrowed(exact_)
     keys, gens, states, acc = borrowed(keys), borrowed(gens), borrowed(states), borrowed(acc)
-    r_, e_, sgen = borrowed(r_), borrowed(e_), borrowed(sgen)
+    r_, e_, sgen, s_held, sfgen = borrowed(r_), borrowed(e_), borrowed(sgen), borrowed(s_held), borrowed(sfgen)
     ring, ogen, uo_v, uo_w = borrowed(ring), borrowed(ogen), borrowed(uo_v), borrowed(uo_w)
     fv, fw = (uo_v, uo_w) if use_odometry else (v_, w_)  # what the filter predicts with: the odometry, or the command
     draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
@@ -303,11 +321,15 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
-                g = run_state(words, run_ids[base + min(j, m - 1)], SENSOR_STREAM)
+                run = run_ids[base + min(j, m - 1)]
+                g = run_state(words, run, SENSOR_STREAM)
                 for q in range(size):
                     e_[q, j] = 0.0
-                g = sensors.read(sensor_kind, Sn.params, Sn.marks, p, Sn.coefficient[0], g, e_, r_, j)
+                fg = fault_streams(words, run, W.measurements) if sensor_faults else (g, g, g)
+                g, fg, _ = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, p, -math.inf, Sn.coefficient[0], g, fg, e_, r_, s_held, j)
                 sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
+                if sensor_faults:
+                    _put_fault_gens(sfgen, j, fg)
                 _set3(z_, j, _reading_pose(sensor_kind, r_, j))
                 x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, Sn.start, P, r_, j)
                 _set3(x_, j, x)
@@ -369,8 +391,12 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 for j in range(lanes):
                     if Sn.due[k + 1]:
                         g = (sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3])
-                        g = sensors.read(sensor_kind, Sn.params, Sn.marks, _get3(p_, j), Sn.coefficient[k + 1], g, e_, r_, j)
+                        fg = _take_fault_gens(sfgen, j)
+                        g, fg, flags_[j] = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, _get3(p_, j), t_next, Sn.coefficient[k + 1],
+                                                          g, fg, e_, r_, s_held, j)
                         sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
+                        if sensor_faults:
+                            _put_fault_gens(sfgen, j, fg)
                         _set3(z_, j, _reading_pose(sensor_kind, r_, j))
                     else:
                         _set3(z_, j, (math.nan, math.nan, math.nan))
@@ -542,7 +568,8 @@ def _sensor_loop(sc):
     od = _slots(sc.odometry.params(sc.dt, sc.robot.wheel_radius, sc.robot.track_width), odometry.SIZE)
     if s.is_thesis:
         empty = np.zeros(1)
-        return SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od), THESIS_SENSOR
+        return (SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od, empty),
+                THESIS_SENSOR)
     due, coefficient = schedule(s, sc.steps, sc.dt)
     params = sensors.params(s, s.R_matrix(sc.noise.R), sc.disturbance.measurement_dof)
-    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient, sc.start_estimate, od), s.kind.KIND
+    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient, sc.start_estimate, od, sc.faults.params(sc.dt)), s.kind.KIND

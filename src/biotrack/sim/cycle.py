@@ -8,7 +8,7 @@ It is written here in three compiled halves, each the one copy of what it does:
   ``control.compiled.law``) and the limits (``limit_command``);
 - ``world_start`` / ``world_step``: the true robot (the plant, by its kind, ``plants.compiled``) with
   its process noise lambda (3.13), and the sensor z = p + mu (3.14) with the sensor faults
-  (``plants.faults.inject``); the run's Gaussian draws come from its counter-based stream
+  (``sensors.faults.inject``); the run's Gaussian draws come from its counter-based stream
   (``noise.philox``), its other draws from its own numpy-equal streams (``noise.pcg64``); ``variant``
   says which of the world's branches a step takes (a compiled loop gives it as constants);
 - ``estimate``: the filter's predict with the command sent and its update with the measurement.
@@ -45,8 +45,8 @@ from ..noise.philox import normal_row, run_key
 from ..noise.streams import covariance_sqrt
 from ..plants import compiled as plants
 from ..plants import kinematic
-from ..plants.faults import ACTIVE, STUCK_SOURCE, fault_streams, inject
 from ..robot import body_error
+from ..sensors.faults import ACTIVE, STUCK_SOURCE, FaultsConfig, fault_streams, inject
 from ..specs import spec_of
 
 # ---- the world: slots of the noise's parameter vector --------------------------------------------
@@ -56,7 +56,7 @@ heavy-tailed process and measurement noise (0: Gaussian), the start pose, its pe
 the offset of the filter's first estimate."""
 NOISE_SIZE = 29
 START_STREAM, PROCESS_TAIL_STREAM, MEASUREMENT_TAIL_STREAM = 1, 2, 3
-"""A run's streams beside its Gaussian noise (stream 0) and its faults (``plants.faults.FAULT_STREAM``)."""
+"""A run's streams beside its Gaussian noise (stream 0) and its faults (``sensors.faults.FAULT_STREAM``)."""
 
 
 class World(NamedTuple):
@@ -65,7 +65,7 @@ class World(NamedTuple):
     plant_kind: int
     plant: np.ndarray  # the plant's parameters (its module's slots)
     noise: np.ndarray  # the slots above
-    faults: np.ndarray  # ``plants.faults`` slots
+    faults: np.ndarray  # ``sensors.faults`` slots
     state_size: int  # floats of plant state per run
     measurements: int  # z_0 .. z_steps: the count of each kind of fault draw a run makes
 
@@ -86,13 +86,15 @@ def variant(W):
 
 def world(sc, plant=None):
     """The ``World`` of a scenario with its plant, or with ``plant`` given (of the user's own: the
-    world then holds its noise and sensor only, and the plant steps through its object)."""
+    world then holds its noise and sensor only, and the plant steps through its object). Its faults are
+    the thesis's sensor's; a sensor of its own takes them at its own readings (``sensors.compiled.sample``)."""
     plant = sc.plant if plant is None else plant
     s = spec_of(plant)
     kind, params, size = (s.kind, s.params, int(plant.state_size)) if s is not None else (-1, np.zeros(0), 0)
     noise = np.concatenate([covariance_sqrt(sc.noise.Q_matrix).ravel(), covariance_sqrt(sc.noise.R_matrix).ravel(),
                             sc.disturbance.noise_params[:2], sc.start, sc.disturbance.noise_params[2:]])
-    return World(kind, params, noise, sc.faults.params(sc.dt), size, sc.steps + 1)
+    faults = sc.faults if sc.sensor.is_thesis else FaultsConfig()
+    return World(kind, params, noise, faults.params(sc.dt), size, sc.steps + 1)
 
 
 @jit_inline

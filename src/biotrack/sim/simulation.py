@@ -145,7 +145,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
         meas[:, 0], x0 = cycle.first_readings(W, words, run_ids, pose[:, 0], gens, held)
     reader, readings, fusion = None, None, None
     if not sc.sensor.is_thesis:  # the sensor's own readings, and the filter starts from the start pose
-        reader = Readings(sc.sensor, sc.sensor.R_matrix(sc.noise.R), sc.disturbance.measurement_dof, seed, ids, steps, dt)
+        reader = Readings(sc.sensor, sc.sensor.R_matrix(sc.noise.R), sc.disturbance.measurement_dof, seed, ids, steps, dt, sc.faults)
         readings = np.empty((n, steps + 1, *reader.shape))
         readings[:, 0] = reader.read(0, pose[:, 0])
         meas[:, 0] = sc.sensor.kind.as_pose(readings[:, 0])
@@ -203,6 +203,8 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
             belief = cycle.estimate_objects(filt, belief, u_filter, dt, meas[:, k + 1])
         else:
             readings[:, k + 1] = reader.read(k + 1, pose[:, k + 1])
+            if injected.size:
+                injected[:, k + 1] = reader.flags
             meas[:, k + 1] = sc.sensor.kind.as_pose(readings[:, k + 1])
             belief = fusion.step(k + 1, u_filter, readings[:, k + 1])
         est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status | np.where(stopped, STOPPED, 0)

@@ -16,7 +16,7 @@ from scipy.stats import chi2
 import biotrack
 from biotrack import StepStatus
 from biotrack.estimation import ExtendedKalmanFilter, UnscentedKalmanFilter
-from biotrack.plants.faults import BIAS, DROPOUT, NEVER_STEPS, OUTLIER, STUCK, STUCK_END, STUCK_FROM, STUCK_SOURCE, FaultsConfig
+from biotrack.sensors.faults import BIAS, DROPOUT, NEVER_STEPS, OUTLIER, STUCK, STUCK_END, STUCK_FROM, STUCK_SOURCE, FaultsConfig
 
 NAN = float("nan")
 R = np.diag([1e-4, 1e-4, 1e-4])

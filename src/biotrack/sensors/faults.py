@@ -1,22 +1,28 @@
-"""Sensor faults injected into a scenario's measurements: outliers, dropouts, a stuck sensor, a bias step.
+"""Sensor faults injected into a scenario's readings, of every sensor kind: outliers, dropouts, a stuck
+sensor, a bias step.
 
 The ``faults`` section of a scenario configures them (every key off by default). They act on the
-measurements z_1, z_2, ... that the filter receives (z_0, which starts the filter, is left alone), in
-this order at each step:
+readings the filter receives after the first (the reading at time 0, which starts the filter, is left
+alone), in this order at each reading:
 
-1. bias step: ``bias`` (m, m, rad) is added from time ``bias_from`` on;
-2. outliers: with probability ``outlier_probability`` a measurement gets an extra error drawn from
-   N(0, ``outlier_size``^2) on each component (m, m, rad);
+1. bias step: from time ``bias_from`` on, the sensor reads as if the robot were offset by ``bias``
+   (m, m, rad): the pose sensor's reading gets ``bias`` added, the position sensor's its (x, y), the
+   landmark sensor's ranges and bearings are those seen from the offset pose (a camera mounted askew);
+2. outliers: with probability ``outlier_probability`` a reading gets an extra offset drawn from
+   N(0, ``outlier_size``^2) on each pose component (m, m, rad), taken the same way (for the landmark
+   sensor the whole sample: a frame misplaced);
 3. stuck sensor: from ``stuck_from`` for ``stuck_duration`` seconds (default: to the end) the sensor
    repeats its last reading from before ``stuck_from`` (a ``stuck_from`` of ``NEVER_STEPS`` steps or
    more, beyond any run, is a sensor that never sticks);
 4. dropouts: with probability ``dropout_probability``, and always inside ``dropout_windows``
-   ([[start, end], ...] in s, end excluded), the measurement is missing: all NaN.
+   ([[start, end], ...] in s, end excluded), the reading is missing: all NaN.
 
-The faults are injected by the compiled cycle (``inject``), whichever path runs the loop. The random
-faults of run i draw from ``SeedSequence(seed, spawn_key=(i, 4))``, a stream of their own
-beside the run's noise (``spawn_key=(i,)``) and disturbances: run i gives the same faults alone or in any batch, and
-adding faults leaves the noise draws as they were.
+A sensor with a rate of its own takes these at the readings it takes (one draw of each kind a reading);
+the thesis's sensor at every step. The faults are injected by compiled code (``inject`` for the thesis's
+sensor, ``offset`` and ``finish`` around a sensor's own reading, ``sensors.compiled.sample``) whichever
+path runs the loop. The random faults of run i draw from ``SeedSequence(seed, spawn_key=(i, 4))``, a
+stream of their own beside the run's noise (``spawn_key=(i,)``) and disturbances: run i gives the same
+faults alone or in any batch, and adding faults leaves the noise draws as they were.
 """
 
 import math
@@ -25,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from ..checks import check_number
 from ..geometry import wrap_scalar
 from ..noise.pcg64 import next_double, next_uint64, run_state, standard_normal
@@ -154,14 +160,11 @@ def fault_streams(words, run, size):
     return g_outlier, g_size, g_dropout
 
 
-@jit
-def inject(q, t, z_clean, mu, streams, held):
-    """A measurement after the first, at time t, from the pose and its noise mu, faulted as q says.
-
-    ``streams`` are the run's fault generators (``fault_streams``), each drawn once a measurement;
-    ``held`` the reading a stuck sensor repeats. Returns (z, flags, streams); in the order of the
-    module's docstring: bias and outlier offsets added to the noise, then stuck, then dropped.
-    """
+@jit_inline
+def draw(q, t, streams):
+    """A reading's fault draws (one of each kind, whether or not it is faulted, so that one kind of fault does
+    not move another's) at time t: the pose offset of the bias and the outlier, the flags so far, whether
+    it is dropped and the streams advanced."""
     g_outlier, g_size, g_dropout = streams
     u_outlier, g_outlier = next_double(g_outlier)
     n0, g_size = standard_normal(g_size)
@@ -179,14 +182,33 @@ def inject(q, t, z_clean, mu, streams, held):
         flags |= OUTLIER
     else:
         o0, o1, o2 = o0 + 0.0, o1 + 0.0, o2 + 0.0
-    z = (z_clean[0] + (mu[0] + o0), z_clean[1] + (mu[1] + o1), wrap_scalar(z_clean[2] + (mu[2] + o2)))
-    if t >= q[STUCK_FROM] and t < q[STUCK_END]:
-        z = held
-        flags |= STUCK
     dropped = u_dropout < q[DROPOUT_P]
     for i in range(int(q[WINDOWS])):
         dropped |= t >= q[WINDOWS + 1 + 2 * i] and t < q[WINDOWS + 2 + 2 * i]
+    return (o0, o1, o2), flags, dropped, (g_outlier, g_size, g_dropout)
+
+
+@jit_inline
+def stuck(q, t):
+    """True when a reading at time t repeats the one held (inside the stuck window)."""
+    return t >= q[STUCK_FROM] and t < q[STUCK_END]
+
+
+@jit
+def inject(q, t, z_clean, mu, streams, held):
+    """The thesis's sensor's measurement after the first, at time t, from the pose and its noise mu, faulted
+    as q says.
+
+    ``streams`` are the run's fault generators (``fault_streams``), each drawn once a measurement;
+    ``held`` the reading a stuck sensor repeats. Returns (z, flags, streams); in the order of the
+    module's docstring: bias and outlier offsets added to the noise, then stuck, then dropped.
+    """
+    (o0, o1, o2), flags, dropped, streams = draw(q, t, streams)
+    z = (z_clean[0] + (mu[0] + o0), z_clean[1] + (mu[1] + o1), wrap_scalar(z_clean[2] + (mu[2] + o2)))
+    if stuck(q, t):
+        z = held
+        flags |= STUCK
     if dropped:
         z = (math.nan, math.nan, math.nan)
         flags |= DROPOUT
-    return z, flags, (g_outlier, g_size, g_dropout)
+    return z, flags, streams
