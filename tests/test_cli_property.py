@@ -23,9 +23,9 @@ from biotrack.cli import main
 from biotrack.control import CommandLimits
 from biotrack.plants import Disturbance
 from biotrack.plants.config import PLANT_TYPES, PlantConfig
-from biotrack.sensors.faults import FaultsConfig
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig
+from biotrack.sensors.faults import FaultsConfig
 from biotrack.sensors.odometry import OdometryConfig
 from biotrack.studies.sweep import SWEEP_KEYS, Sweep
 

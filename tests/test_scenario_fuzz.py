@@ -17,10 +17,10 @@ from hypothesis import strategies as st
 import biotrack
 from biotrack.cli import main
 from biotrack.control import CommandLimits
-from biotrack.sensors.faults import FaultsConfig
 from biotrack.plants.kinematic import Disturbance
 from biotrack.references import REFERENCE_TYPES
 from biotrack.scenario import ControllerConfig, FilterConfig, NoiseConfig, RobotConfig, parse_value
+from biotrack.sensors.faults import FaultsConfig
 
 FUZZ_EXAMPLES = int(os.environ.get("BIOTRACK_FUZZ_EXAMPLES", "100"))
 """Examples per fuzz test (raise it for a long fuzzing session)."""

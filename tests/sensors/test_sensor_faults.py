@@ -12,7 +12,6 @@ import pytest
 import biotrack
 from biotrack.sensors import landmarks
 from biotrack.sensors.faults import BIAS, DROPOUT, OUTLIER, STUCK
-from biotrack.sim import cycle
 
 EVERY_FAULT = {"faults.dropout_probability": 0.2, "faults.outlier_probability": 0.1, "faults.outlier_size": 0.3, "faults.bias_from": 2.0,
                "faults.bias": [0.1, -0.05, 0.05], "faults.stuck_from": 5.0, "faults.stuck_duration": 1.0}
