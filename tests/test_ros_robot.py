@@ -74,3 +74,9 @@ def test_a_physical_plant_gives_its_own_speeds_and_run_0_of_simulate():
 def test_a_plant_outside_the_compiled_cycle_is_refused():
     with pytest.raises(ValueError, match="plant.type = 'mujoco': the simulated robot steps the compiled plants"):
         SimulatedRobot(biotrack.load_scenario("circle-1", {"plant.type": "mujoco"}))
+
+
+@pytest.mark.parametrize("name", ["circle-landmarks", "line-position"])
+def test_a_sensor_other_than_the_thesiss_is_refused_naming_it(name):
+    with pytest.raises(ValueError, match=f"scenario '{name}': the simulated robot publishes the thesis's sensor"):
+        SimulatedRobot(name)

@@ -52,6 +52,10 @@ def _episode(env, info, action=(0.0, 0.0)):
     ("circle-noise", {}),
     ("circle-noise", {"T": 3.0, "plant.type": "dynamic", "plant.torque_max": 0.5, "plant.friction": 0.3}),  # a physical robot
     ("circle-noise", {"T": 3.0, "plant.type": "limited", "plant.wheel_speed_max": 20.0, "plant.latency": 2}),
+    ("circle-landmarks", {"T": 3.0}),  # a sensor of its own, at its own rate
+    ("line-position", {"T": 3.0, "faults.dropout_probability": 0.3, "faults.outlier_probability": 0.1, "faults.outlier_size": 0.2}),
+    ("create-line", {"T": 5.0}),  # the landmark camera, the filter on the wheel odometry, a limited plant
+    ("line-noise", {"T": 3.0, "filter.input": "odometry", "odometry.scale": [1.1, 0.9], "odometry.lag": 0.03, "odometry.noise": [1e-4, 1e-4]}),
 ])
 def test_a_zero_residual_is_simulates_run(scenario, overrides):
     """Episode i after reset(seed=s) is run i of simulate(..., seed=s): poses, estimates and commands."""
@@ -173,19 +177,15 @@ def test_one_seed_for_the_vector_env_gives_the_runs_of_one_simulation():
     np.testing.assert_array_equal(info["run"], [3, 4, 5])
 
 
-THESIS_SENSOR = [name for name in biotrack.shipped_scenarios() if biotrack.load_scenario(name).sensor.is_thesis]
+def test_a_late_sensor_is_refused_naming_it():
+    with pytest.raises(ValueError, match=r"fuses each reading at the step it is taken; sensor.delay \(0.05 s\)"):
+        TrackingEnv("circle-landmarks", overrides={"sensor.delay": 0.05})
 
 
-@pytest.mark.parametrize("scenario", [name for name in biotrack.shipped_scenarios() if name not in THESIS_SENSOR])
-def test_a_scenario_of_another_sensor_is_refused_naming_it(scenario):
-    with pytest.raises(ValueError, match="the environment reads the thesis's sensor"):
-        TrackingEnv(scenario)
-
-
-@pytest.mark.parametrize("scenario", THESIS_SENSOR)
+@pytest.mark.parametrize("scenario", biotrack.shipped_scenarios())
 @pytest.mark.parametrize("action", ["residual", "direct"])
 def test_every_shipped_scenario_makes_an_env_whose_observations_stay_in_their_box(scenario, action):
-    env = TrackingEnv(scenario, overrides={"T": 0.2}, action=action)
+    env = TrackingEnv(scenario, overrides={"T": 0.5}, action=action)  # 50 steps: more than any shipped plant's latency
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(1)
     while True:

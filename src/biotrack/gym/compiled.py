@@ -1,8 +1,10 @@
 """The environment's robots compiled: N robots, each one run of the compiled cycle, stepped in one call.
 
 A robot is one run of ``sim.batch``'s loop cut at its steps: ``start`` is the loop's start (the
-world's, ``cycle.world_start``, and the filter's P0), ``step`` one pass of command -> world_step ->
-estimate with the agent's action on the command (``restart`` the robots whose episode ended, in
+world's, ``cycle.world_start``, the filter's P0 and, for a sensor of its own, its first sample fused,
+``cycle.sensor_start``), ``step`` one pass of command -> world_step -> estimate with the agent's action on
+the command (a sensor of its own: the prediction with the command or the wheel odometry, then its
+sample fused where one is due) (``restart`` the robots whose episode ended, in
 robot order, then ``advance`` the others, in ranges that threads may share). The cycle's halves are called as the loop calls
 them, so an episode whose actions change nothing (a zero residual) is that run of ``simulate``.
 
@@ -21,9 +23,12 @@ from .._jit import jit_inline
 from ..control.base import condition_error, soft_start
 from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import STOPPED, USED
+from ..estimation.health import MISSING, STOPPED, USED
+from ..noise.pcg64 import run_state
 from ..robot import body_error
-from ..sim import cycle
+from ..sensors import compiled as sensors
+from ..sensors import odometry
+from ..sim import cycle, kinds
 
 OBSERVATIONS = ("e_X", "e_Y", "e_theta", "v_d", "w_d", "v", "w")
 """The observation's components: the estimate's body-frame error (2.55), the reference's feed-forward
@@ -52,17 +57,42 @@ class Robots(NamedTuple):
     repaired: np.ndarray  # int8 (N,): REPAIRED when P0 was repaired: or-ed into the first step's status
     done: np.ndarray  # bool (N,): the episode ended; the next step starts the next one
     fresh: np.ndarray  # bool (N,): the robot started its episode in this step (``restart``)
+    # a sensor of its own (``biotrack.sensors``; one row unread for the thesis's) and the wheel odometry
+    readings: np.ndarray  # float64 (parts * m, N): the sensor's last sample (``sensors.compiled.sample``)
+    errors: np.ndarray  # float64 (parts * m, N): its Gauss-Markov errors
+    sensor_gens: np.ndarray  # uint64 (N, 4): its noise's stream
+    fault_gens: np.ndarray  # uint64 (N, 3, 4): its faults' streams
+    sensor_held: np.ndarray  # float64 (parts * m, N): the sample a stuck sensor repeats
+    ring: np.ndarray  # float64 (2 lag + 2, N): the odometry's lag line (``sensors.odometry.measure``)
+    odometry_gens: np.ndarray  # uint64 (N, 4): the odometry's noise's stream
 
 
-def robots(n, words, state_size, counters):
-    """``Robots`` for n robots; ``words`` (n, w) and their counts set later by ``seed``."""
+ROBOT_ARRAYS = 19
+"""The arrays of ``Robots`` before the sensor's and the odometry's."""
+
+
+def robots(n, words, state_size, counters, readings=1, lag=0):
+    """``Robots`` for n robots, a sensor's sample of ``readings`` numbers and an odometry ``lag`` steps
+    late; ``words`` (n, w) and their counts set later by ``seed``."""
     return Robots(
         np.zeros((n, words), dtype=np.uint64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
         np.zeros(counters, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
         np.zeros((state_size, n)), np.zeros((n, 6, 4), dtype=np.uint64), np.zeros((n, 3)), np.zeros((n, 3)),
         np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6)), np.zeros(n), np.zeros((n, 2)),
         np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_),
+        np.zeros((readings, n)), np.zeros((readings, n)), np.zeros((n, 4), dtype=np.uint64), np.zeros((n, 3, 4), dtype=np.uint64),
+        np.zeros((readings, n)), np.zeros((2 * lag + 2, n)), np.zeros((n, 4), dtype=np.uint64),
     )
+
+
+class Sensing(NamedTuple):
+    """What reads the robots and what their filter predicts with: the sensor's kind (``sim.kinds.THESIS_SENSOR``:
+    the world's pose reading, every step) and, for another, its ``sim.batch.SensorLoop``; whether the
+    filter predicts with the wheel odometry (its parameters in the loop's ``odometry``) instead of the command."""
+
+    kind: int
+    loop: tuple  # ``sim.batch.SensorLoop``
+    odometry: bool
 
 
 class Task(NamedTuple):
@@ -109,32 +139,73 @@ def _store(R, j, p, x, P, lam, gens, held):
 
 
 @jit_inline
-def _begin(R, j, L, W, P0):
+def _begin(R, j, L, W, S, P0):
     """Start robot j's next episode: the next run id of its counter, that run's start as ``sim.batch``'s."""
     c = R.counter[j]
     run = R.next_run[c]
     R.next_run[c] = run + 1
     R.run[j], R.k[j] = run, 0
-    p, _, x, lam, gens, held = cycle.world_start(W, cycle.variant(W), R.words[j, : R.word_count[j]], run, R.plant, j)
+    words = R.words[j, : R.word_count[j]]
+    p, _, x, lam, gens, held = cycle.world_start(W, cycle.variant(W), words, run, R.plant, j)
     P, repaired = P0, 0
     if L.filter_kind != pose.NO_FILTER:  # as sim.batch: the kernels take a healthy P
         P, repaired = pose.checked_covariance(P0)
+    status = USED
+    if S.kind != kinds.THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
+        x, P, status = cycle.sensor_start(L.filter_kind, S.kind, S.loop, L.filter, words, run, p, P, R.errors, R.readings, R.sensor_gens,
+                                          R.fault_gens, R.sensor_held, j)
+        status |= repaired
+    if S.odometry:
+        g = run_state(words, run, odometry.STREAM)
+        R.odometry_gens[j, 0], R.odometry_gens[j, 1], R.odometry_gens[j, 2], R.odometry_gens[j, 3] = g
+        for q in range(R.ring.shape[0]):
+            R.ring[q, j] = 0.0
     _store(R, j, p, x, P, lam, gens, held)
     R.law_state[j], R.u[j, 0], R.u[j, 1] = 0.0, 0.0, 0.0
-    R.status[j], R.repaired[j], R.done[j] = USED, repaired, False
+    R.status[j], R.repaired[j], R.done[j] = status, repaired, False
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def start(R, L, W, T, ref, v_d, w_d, P0, which, obs):
+def start(R, L, W, S, T, ref, v_d, w_d, P0, which, obs):
     """Start the next episode of each robot j with which[j], writing its observation into obs."""
     for j in range(which.size):
         if which[j]:
-            _begin(R, j, L, W, P0)
+            _begin(R, j, L, W, S, P0)
             _observe(R, j, T, ref, v_d, w_d, obs)
 
 
 @jit_inline
-def _advance(R, j, L, W, T, ref, v_d, w_d, a0, a1):
+def _estimate(R, j, L, S, k, x, P, v, w, z):
+    """Robot j's filter step k after the plant moved with (v, w) (the world's reading z, the thesis's
+    sensor's): predict with the command or the wheel odometry, correct with z or, for a sensor of its own,
+    with its sample of step k + 1 where one is due; (x, P, status)."""
+    dt = L.dt
+    if S.odometry:
+        g = (R.odometry_gens[j, 0], R.odometry_gens[j, 1], R.odometry_gens[j, 2], R.odometry_gens[j, 3])
+        v, w, g = cycle.odometry_input(S.loop.odometry, k, v, w, R.plant, j, R.ring, g)
+        R.odometry_gens[j, 0], R.odometry_gens[j, 1], R.odometry_gens[j, 2], R.odometry_gens[j, 3] = g
+    if S.kind == kinds.THESIS_SENSOR:
+        return cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
+    x, P, status = pose.predict(L.filter_kind, L.filter, x, P, v, w, dt)
+    Sn = S.loop
+    if not Sn.due[k + 1]:
+        return x, P, status | MISSING
+    p = (R.pose[j, 0], R.pose[j, 1], R.pose[j, 2])
+    g = (R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3])
+    f = R.fault_gens
+    fg = ((f[j, 0, 0], f[j, 0, 1], f[j, 0, 2], f[j, 0, 3]), (f[j, 1, 0], f[j, 1, 1], f[j, 1, 2], f[j, 1, 3]),
+          (f[j, 2, 0], f[j, 2, 1], f[j, 2, 2], f[j, 2, 3]))
+    g, fg, _ = sensors.sample(S.kind, Sn.params, Sn.marks, Sn.faults, p, (k + 1) * dt, Sn.coefficient[k + 1], g, fg, R.errors, R.readings,
+                              R.sensor_held, j)
+    R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3] = g
+    for i in range(3):
+        f[j, i, 0], f[j, i, 1], f[j, i, 2], f[j, i, 3] = fg[i]
+    x, P, fused = cycle.fuse_sample(L.filter_kind, S.kind, Sn.params, Sn.marks, L.filter, x, P, R.readings, j)
+    return x, P, status | fused
+
+
+@jit_inline
+def _advance(R, j, L, W, S, T, ref, v_d, w_d, a0, a1):
     """Robot j's step k with the action (a0, a1) in [-1, 1]^2: the command (the law's plus the scaled
     action, or the scaled action), held to the scenario's limits; the world; the filter. Returns the
     reward and whether the episode terminated."""
@@ -160,8 +231,9 @@ def _advance(R, j, L, W, T, ref, v_d, w_d, a0, a1):
     lam = (R.lam[j, 0], R.lam[j, 1], R.lam[j, 2])
     held = (R.held[j, 0], R.held[j, 1], R.held[j, 2])
     p, z, _, lam, gens, held = cycle.world_step(W, cycle.variant(W), k, (k + 1) * dt, R.plant, j, v, w, dt, lam, cycle.take_gens(R.gens, j), held)
+    R.pose[j, 0], R.pose[j, 1], R.pose[j, 2] = p
     P = (R.P[j, 0], R.P[j, 1], R.P[j, 2], R.P[j, 3], R.P[j, 4], R.P[j, 5])
-    x, P, status = cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
+    x, P, status = _estimate(R, j, L, S, k, x, P, v, w, z)
     R.status[j] = status | R.repaired[j] | (STOPPED if stopped else 0)
     R.repaired[j] = 0
     _store(R, j, p, x, P, lam, gens, held)
@@ -182,7 +254,7 @@ def _advance(R, j, L, W, T, ref, v_d, w_d, a0, a1):
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def restart(R, L, W, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated):
+def restart(R, L, W, S, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated):
     """A step's first part, for every robot in turn: a robot whose episode ended at the previous step
     starts its next one (gymnasium's next-step autoreset: reward 0, neither terminated nor truncated;
     its action is not read), taking its run id in robot order. Marks those robots ``fresh``.
@@ -196,14 +268,14 @@ def restart(R, L, W, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, tru
     for j in range(n):
         R.fresh[j] = R.done[j]
         if R.done[j]:
-            _begin(R, j, L, W, P0)
+            _begin(R, j, L, W, S, P0)
             reward[j], terminated[j], truncated[j] = 0.0, False, False
             _observe(R, j, T, ref, v_d, w_d, obs)
     return -1
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def advance(lo, hi, R, L, W, T, ref, v_d, w_d, actions, obs, reward, terminated, truncated):
+def advance(lo, hi, R, L, W, S, T, ref, v_d, w_d, actions, obs, reward, terminated, truncated):
     """A step's second part, for robots lo..hi-1 not ``fresh``: the step of the loop with their actions.
 
     Each robot reads and writes its own rows only, so ranges may run on threads at once.
@@ -211,16 +283,16 @@ def advance(lo, hi, R, L, W, T, ref, v_d, w_d, actions, obs, reward, terminated,
     steps = v_d.size - 1
     for j in range(lo, hi):
         if not R.fresh[j]:
-            r, ended = _advance(R, j, L, W, T, ref, v_d, w_d, actions[j, 0], actions[j, 1])
+            r, ended = _advance(R, j, L, W, S, T, ref, v_d, w_d, actions[j, 0], actions[j, 1])
             reward[j], terminated[j], truncated[j] = r, ended, (not ended) and R.k[j] == steps
             R.done[j] = terminated[j] or truncated[j]
             _observe(R, j, T, ref, v_d, w_d, obs)
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def step(R, L, W, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated):
+def step(R, L, W, S, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated):
     """``restart`` then ``advance`` of every robot, in one call (on one thread); returns as ``restart``."""
-    bad = restart(R, L, W, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated)
+    bad = restart(R, L, W, S, T, ref, v_d, w_d, P0, actions, obs, reward, terminated, truncated)
     if bad < 0:
-        advance(0, R.k.size, R, L, W, T, ref, v_d, w_d, actions, obs, reward, terminated, truncated)
+        advance(0, R.k.size, R, L, W, S, T, ref, v_d, w_d, actions, obs, reward, terminated, truncated)
     return bad

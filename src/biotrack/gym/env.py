@@ -21,6 +21,7 @@ from ..estimation import _pose_kernels as pose
 from ..noise.pcg64 import seed_words
 from ..runtime import resources
 from ..scenario import Scenario, load_scenario
+from ..sensors import odometry
 from ..sim import batch, cycle, kinds
 from . import compiled, render
 
@@ -32,9 +33,9 @@ MIN_PIECE = 128
 """Robots a thread takes at least: below it a step runs on one thread (a robot's step is under a microsecond)."""
 REWARD_BOUND = 1e30
 """The largest |reward| the weights may give (its worst case): finite as a float32, as agents store it."""
-ROBOT_BYTES = 1200
-"""Bytes a robot of the vector env takes beyond its seed words and its plant's state: its rows, a step's
-arrays and info, and gymnasium's copies (measured: ~1000; ``tests/gym`` holds it above the peak)."""
+ROBOT_BYTES = 1400
+"""Bytes a robot of the vector env takes beyond its seed words, its plant's state and its sensor's sample: its
+rows, a step's arrays and info, and gymnasium's copies (measured: ~1220; ``tests/gym`` holds it above the peak)."""
 RENDER_MODES = ("human", "rgb_array")
 AUTORESET_MODES = tuple(AutoresetMode)
 
@@ -65,11 +66,10 @@ class _Robots:
         if action not in ACTIONS:
             raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}, got {action!r}")
         controller, filt = sc.controller.build(), sc.build_filter()
-        if not sc.sensor.is_thesis:
-            raise ValueError(f"scenario {sc.name!r}: the environment reads the thesis's sensor (sensor.type 'pose', every step, white, "
-                             f"on time); this one is {sc.sensor.type!r} (rate {sc.sensor.rate:g} Hz, delay {sc.sensor.delay:g} s, "
-                             f"correlation_time {sc.sensor.correlation_time:g} s)")
-        if not cycle.compiled_path(controller, filt, sc.plant):
+        if sc.sensor.delay > 0:
+            raise ValueError(f"scenario {sc.name!r}: the environment fuses each reading at the step it is taken; sensor.delay "
+                             f"({sc.sensor.delay:g} s) runs through simulate's loop over steps only")
+        if not cycle.compiled_path(controller, filt, sc.plant, sensor=sc.sensor):
             raise ValueError(f"scenario {sc.name!r}: controller.type {sc.controller.type!r} with filter.type {sc.filter.type!r} has no compiled "
                              "cycle; the environment runs the compiled cycle only (controllers other than mpc, filters none, ekf or ukf)")
         if isinstance(residual_scale, (str, bytes)) or not isinstance(residual_scale, Sequence) or len(residual_scale) != 2:
@@ -102,14 +102,18 @@ class _Robots:
         kinds.check_kinds(law=law.kind, filter=est.kind)  # the plant's as the world is built below
         self.L = batch.Loop(law.kind, law.params, est.kind, est.params, np.ascontiguousarray(sc.limits.bounds, dtype=float), float(sc.dt), False)
         self.W = cycle.world(sc)
-        kinds.check_kinds(plant=self.W.plant_kind)
+        sensor, sensor_kind = batch.sensor_loop(sc)
+        kinds.check_kinds(plant=self.W.plant_kind, sensor=sensor_kind)
+        self.S = compiled.Sensing(sensor_kind, sensor, sc.filter.input == "odometry")
+        self._readings = 1 if sc.sensor.is_thesis else sc.sensor.kind.SIZE * len(sc.sensor.parts())
+        self._lag = int(sensor.odometry[odometry.LAG]) if self.S.odometry else 0
         self._check_memory(n, sc, trails)
         high = np.array([max_error, max_error, math.pi, v_max, w_max, v_max, w_max])
         scale = np.array(scale_residual if action == "residual" else [v_max, w_max])
         self.T = compiled.Task(action == "residual", scale, high, np.array(weights), max_error, float(controller.soft_start_tau))
         self.P0 = pose.sym6(sc.initial_covariance)
         self.high = high.astype(np.float32)
-        self.R = compiled.robots(n, len(seed_words(sc.seed)), self.W.state_size, n)
+        self.R = compiled.robots(n, len(seed_words(sc.seed)), self.W.state_size, n, self._readings, self._lag)
         self._seeds(sc.seed, None, np.ones(n, dtype=np.bool_))
         self.obs = np.zeros((n, 7), dtype=np.float32)
         self.trails = render.Trails(n, sc.steps) if trails else None
@@ -117,7 +121,7 @@ class _Robots:
 
     def _check_memory(self, n, sc, trails):
         """Refuse N robots that would not fit in the memory available (``resources``), before allocating."""
-        per_robot = ROBOT_BYTES + 8 * (len(seed_words(sc.seed)) + self.W.state_size)
+        per_robot = ROBOT_BYTES + 8 * (len(seed_words(sc.seed)) + self.W.state_size + 3 * self._readings + 2 * self._lag)
         per_robot += render.Trails.bytes_per_robot(sc.steps) if trails else 0
         need, have = n * per_robot, resources.available_memory()
         if have is not None and need > resources.USABLE * have:
@@ -180,7 +184,7 @@ class _Robots:
                 raise gymnasium.error.ResetNeeded("the first reset() starts every robot: call it without options['reset_mask']")
         self._seeds(seed, run, which)
         obs = self.obs.copy()
-        compiled.start(self.R, self.L, self.W, self.T, self.ref, self.v_d, self.w_d, self.P0, which, obs)
+        compiled.start(self.R, self.L, self.W, self.S, self.T, self.ref, self.v_d, self.w_d, self.P0, which, obs)
         self.obs, self.started = obs, True
         if self.trails is not None:
             self.trails.record(self.R, which)
@@ -203,7 +207,7 @@ class _Robots:
             raise ValueError(f"action must have shape ({self.n}, 2), got shape {actions.shape}")
         obs = np.empty((self.n, 7), dtype=np.float32)
         reward, terminated, truncated = np.empty(self.n), np.empty(self.n, dtype=np.bool_), np.empty(self.n, dtype=np.bool_)
-        args = (self.R, self.L, self.W, self.T, self.ref, self.v_d, self.w_d)
+        args = (self.R, self.L, self.W, self.S, self.T, self.ref, self.v_d, self.w_d)
         out = (actions, obs, reward, terminated, truncated)
         piece = -(-self.n // (2 * self.threads))
         if self.threads == 1 or piece < MIN_PIECE:
@@ -222,7 +226,7 @@ class _Robots:
         if autoreset == AutoresetMode.SAME_STEP and self.R.done.any():
             ended = self.R.done.copy()
             final = (ended, obs[ended], self.info(ended))
-            compiled.start(self.R, self.L, self.W, self.T, self.ref, self.v_d, self.w_d, self.P0, ended, obs)
+            compiled.start(self.R, self.L, self.W, self.S, self.T, self.ref, self.v_d, self.w_d, self.P0, ended, obs)
         self.obs = obs
         if self.trails is not None:
             self.trails.record(self.R)

@@ -35,6 +35,11 @@ class SimulatedRobot:
             raise ValueError(f"run must be an integer >= 0, got {run!r}")
         self.seed, self.run = int(self.seed), int(run)
         self.plant = self.scenario.plant
+        sensor = self.scenario.sensor
+        if not sensor.is_thesis:
+            raise ValueError(f"scenario {self.scenario.name!r}: the simulated robot publishes the thesis's sensor (the pose every step, "
+                             f"white, on time, on odom); this one is {sensor.type!r} (rate {sensor.rate:g} Hz, delay {sensor.delay:g} s, "
+                             f"correlation_time {sensor.correlation_time:g} s)")
         if spec_of(self.plant) is None:
             raise ValueError(f"plant.type = {self.scenario.plant_config.type!r}: the simulated robot steps the compiled plants "
                              "(kinematic, limited, dynamic) one command at a time")

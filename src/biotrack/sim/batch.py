@@ -26,9 +26,7 @@ from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
 from ..sensors import compiled as sensors
 from ..sensors import faults, odometry
-from ..sensors.base import STREAM as SENSOR_STREAM
 from ..sensors.base import schedule
-from ..sensors.faults import fault_streams
 from . import cycle, kinds, streaming
 
 
@@ -47,7 +45,6 @@ class Loop(NamedTuple):
 
 THESIS_SENSOR = kinds.THESIS_SENSOR
 """The sensor kind of a batch read by the thesis's sensor: the world's own pose reading (``cycle.sense``)."""
-POSE_SENSOR, POSITION_SENSOR, LANDMARK_SENSOR = sensors.POSE, sensors.POSITION, sensors.LANDMARKS
 
 
 class SensorLoop(NamedTuple):
@@ -176,36 +173,11 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
             status_[j] = status | extra_[j]
 
 
-@jit_inline
-def _reading_pose(sensor_kind, r_, j):
-    """The pose a sample reads (NaN where it reads none): the pose, a position with no heading, or nothing."""
-    if sensor_kind == POSE_SENSOR:
-        return r_[0, j], r_[1, j], r_[2, j]
-    if sensor_kind == POSITION_SENSOR:
-        return r_[0, j], r_[1, j], math.nan
-    # LANDMARK_SENSOR, the last sensor kind with readings of its own (no other gets here: ``run_batch`` checks the kinds)
-    return math.nan, math.nan, math.nan
-
-
-@jit_inline
-def _fuse(filter_kind, sensor_kind, S, marks, p, x, P, r_, j):
-    """Lane j's sample in r_ corrected part by part (the landmarks seen one after the other, as
-    ``cycle.SensorFusion``); (x, P, status), MISSING only where every part was."""
-    if sensor_kind == POSE_SENSOR:
-        return pose.update(filter_kind, p, x, P, (r_[0, j], r_[1, j], r_[2, j]))
-    done, missing = 0, True  # POSITION_SENSOR or LANDMARK_SENSOR (no other gets here: ``run_batch`` checks the kinds)
-    for i in range(int(S[sensors.PARTS])):
-        x, P, status = pose.update_reading(filter_kind, sensor_kind, p, x, P, (r_[2 * i, j], r_[2 * i + 1, j]), (marks[i, 0], marks[i, 1]))
-        done |= status & ~MISSING
-        missing &= (status & MISSING) != 0
-    return x, P, done | (MISSING if missing else 0)
-
-
 @jit_piece
 def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_, x_before, P_before, exact_):
     """The filter's half of step k for every lane, read by a sensor of its own (``Sn``): the prediction in a
     loop over lanes (the branch-free ``pose.fast_predict``, the lanes it leaves out predicted again one by
-    one), then, when step k + 1 takes a sample, each lane's readings fused (``_fuse``)."""
+    one), then, when step k + 1 takes a sample, each lane's readings fused (``cycle.fuse_sample``)."""
     for j in range(lanes):
         x, P = _get3(x_, j), _get6(P_, j)
         _set3(x_before, j, x)
@@ -226,7 +198,7 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
             status_[j] = status | extra_[j] | MISSING
     if Sn.due[k + 1]:
         for j in range(lanes):
-            x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, _get3(x_, j), _get6(P_, j), r_, j)
+            x, P, status = cycle.fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, _get3(x_, j), _get6(P_, j), r_, j)
             _set3(x_, j, x)
             _set6(P_, j, P)
             status_[j] = (status_[j] & ~MISSING) | status
@@ -247,12 +219,10 @@ def _put_fault_gens(a, j, g):
 
 
 @jit_piece
-def _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w):
+def _odometry_steps(lanes, Sn, k, v_, w_, states, ring, ogen, uo_v, uo_w):
     """Every lane's wheel odometry of step k (``sensors.odometry``) into uo_v, uo_w: the input the filter predicts with."""
     for j in range(lanes):
-        left, right = (states[signals.WHEEL_LEFT, j], states[signals.WHEEL_RIGHT, j]) if physical else (math.nan, math.nan)
-        v, w = odometry.executed(Sn.odometry, v_[j], w_[j], left, right)
-        uo_v[j], uo_w[j], g = odometry.measure(Sn.odometry, v, w, ring, j, k, (ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3]))
+        uo_v[j], uo_w[j], g = cycle.odometry_input(Sn.odometry, k, v_[j], w_[j], states, j, ring, (ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3]))
         ogen[j, 0], ogen[j, 1], ogen[j, 2], ogen[j, 3] = g
 
 
@@ -321,17 +291,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
-                run = run_ids[base + min(j, m - 1)]
-                g = run_state(words, run, SENSOR_STREAM)
-                for q in range(size):
-                    e_[q, j] = 0.0
-                fg = fault_streams(words, run, W.measurements) if sensor_faults else (g, g, g)
-                g, fg, _ = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, p, -math.inf, Sn.coefficient[0], g, fg, e_, r_, s_held, j)
-                sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
-                if sensor_faults:
-                    _put_fault_gens(sfgen, j, fg)
-                _set3(z_, j, _reading_pose(sensor_kind, r_, j))
-                x, P, status = _fuse(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, Sn.start, P, r_, j)
+                x, P, status = cycle.sensor_start(filter_kind, sensor_kind, Sn, L.filter, words, run_ids[base + min(j, m - 1)], p, P, e_, r_, sgen,
+                                                  sfgen, s_held, j)
+                _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
                 _set3(x_, j, x)
                 _set6(P_, j, P)
                 status_[j] = status | repaired
@@ -397,7 +359,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                         sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
                         if sensor_faults:
                             _put_fault_gens(sfgen, j, fg)
-                        _set3(z_, j, _reading_pose(sensor_kind, r_, j))
+                        _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
                     else:
                         _set3(z_, j, (math.nan, math.nan, math.nan))
             if physical:
@@ -412,7 +374,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                     if law_h.shape[0]:
                         law_h[base + j, k] = law_s[j]
             if use_odometry:
-                _odometry_steps(lanes, Sn, k, v_, w_, states, physical, ring, ogen, uo_v, uo_w)
+                _odometry_steps(lanes, Sn, k, v_, w_, states, ring, ogen, uo_v, uo_w)
             if sensor_kind != THESIS_SENSOR:
                 _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_, x_before, P_before, exact_)
             elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
@@ -536,7 +498,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
              float(dt), bool(record))
     W = cycle.world(sc, plant)
     W = cycle.World(W.plant_kind, _slots(W.plant, PLANT_SLOTS), _slots(W.noise, cycle.NOISE_SIZE), W.faults, W.state_size, W.measurements)
-    Sn, sensor_kind = _sensor_loop(sc)
+    Sn, sensor_kind = sensor_loop(sc)
     kinds.check_kinds(law=law.kind, filter=est.kind, plant=W.plant_kind, sensor=sensor_kind)  # once: the loop's dispatches take them as they are
     parts = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 0
     hist = _histories(n, steps, record, "v_s" in controller.state_names, sc.faults.active, W.state_size > signals.FIRST, parts)
@@ -561,7 +523,7 @@ def run_batch(sc, controller, filt, run_ids, seed, ref, record, plant=None):
     return (hist if record else None), out
 
 
-def _sensor_loop(sc):
+def sensor_loop(sc):
     """(``SensorLoop``, its kind) of the scenario's sensor; THESIS_SENSOR (and a record of the same types,
     unread) for the thesis's."""
     s = sc.sensor

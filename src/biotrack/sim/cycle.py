@@ -44,8 +44,11 @@ from ..noise.pcg64 import chisquare, run_state, standard_normal
 from ..noise.philox import normal_row, run_key
 from ..noise.streams import covariance_sqrt
 from ..plants import compiled as plants
-from ..plants import kinematic
+from ..plants import kinematic, signals
 from ..robot import body_error
+from ..sensors import compiled as sensors
+from ..sensors import odometry
+from ..sensors.base import STREAM as SENSOR_STREAM
 from ..sensors.faults import ACTIVE, STUCK_SOURCE, FaultsConfig, fault_streams, inject
 from ..specs import spec_of
 
@@ -259,6 +262,69 @@ def estimate(kind, p, x, P, v, w, dt, z):
     x, P, predicted = pose.predict(kind, p, x, P, v, w, dt)
     x, P, corrected = pose.update(kind, p, x, P, z)
     return x, P, predicted | corrected
+
+
+# ---- a sensor of its own (``biotrack.sensors``): its sample of a robot, fused ---------------------
+
+
+@jit_inline
+def sample_pose(sensor_kind, r, j):
+    """The pose robot j's sample in column j of r reads (NaN where it reads none): the pose, a position
+    with no heading, or nothing (landmarks)."""
+    if sensor_kind == sensors.POSE:
+        return r[0, j], r[1, j], r[2, j]
+    if sensor_kind == sensors.POSITION:
+        return r[0, j], r[1, j], math.nan
+    return math.nan, math.nan, math.nan  # LANDMARKS, the last kind with readings of its own (``sim.kinds`` checks the kinds)
+
+
+@jit_inline
+def fuse_sample(filter_kind, sensor_kind, S, marks, p, x, P, r, j):
+    """Robot j's sample in column j of r corrected part by part (the landmarks seen one after the other,
+    as ``SensorFusion``); (x, P, status), MISSING only where every part was."""
+    if sensor_kind == sensors.POSE:
+        return pose.update(filter_kind, p, x, P, (r[0, j], r[1, j], r[2, j]))
+    done, missing = 0, True  # POSITION or LANDMARKS (``sim.kinds`` checks the kinds)
+    for i in range(int(S[sensors.PARTS])):
+        x, P, status = pose.update_reading(filter_kind, sensor_kind, p, x, P, (r[2 * i, j], r[2 * i + 1, j]), (marks[i, 0], marks[i, 1]))
+        done |= status & ~MISSING
+        missing &= (status & MISSING) != 0
+    return x, P, done | (MISSING if missing else 0)
+
+
+@jit_inline
+def _put4(a, i, g):
+    a[i, 0], a[i, 1], a[i, 2], a[i, 3] = g
+
+
+@jit_piece
+def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, gens, fault_gens, held, j):
+    """Robot j's first sample, of its start pose p, fused into the filter's first estimate ``Sn.start``
+    (the start pose) with the covariance P by the filter of this kind and parameters fp: its errors
+    zeroed and its streams begun (rows j of gens (robots, 4) and fault_gens (robots, 3, 4)), the sample
+    into column j of r, as ``sensors.compiled.sample``. ``Sn`` is a ``sim.batch.SensorLoop``; returns
+    (x, P, status)."""
+    g = run_state(words, run, SENSOR_STREAM)
+    for q in range(errors.shape[0]):
+        errors[q, j] = 0.0
+    fg = fault_streams(words, run, Sn.due.size) if Sn.faults[ACTIVE] != 0.0 else (g, g, g)
+    g, fg, _ = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, p, -math.inf, Sn.coefficient[0], g, fg, errors, r, held, j)
+    _put4(gens, j, g)
+    _put4(fault_gens[j], 0, fg[0])
+    _put4(fault_gens[j], 1, fg[1])
+    _put4(fault_gens[j], 2, fg[2])
+    return fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, Sn.start, P, r, j)
+
+
+@jit_inline
+def odometry_input(od, k, v, w, states, j, ring, gen):
+    """What the filter predicts with at step k when ``filter.input`` is "odometry": robot j's wheel odometry
+    (``sensors.odometry``, its parameters od) of the command (v, w) as the plant in column j of ``states``
+    executed it (its wheels' speeds where it has them); returns (v, w, gen)."""
+    physical = states.shape[0] > signals.FIRST
+    left, right = (states[signals.WHEEL_LEFT, j], states[signals.WHEEL_RIGHT, j]) if physical else (math.nan, math.nan)
+    v, w = odometry.executed(od, v, w, left, right)
+    return odometry.measure(od, v, w, ring, j, k, gen)
 
 
 # ---- the object level: components of the user's own ---------------------------------------------
