@@ -488,6 +488,8 @@ def future_work(runs, seed, settings, out, markdown, force):
               help="Choose the settings on this other dataset first (the UKF's or EKF's), then replay DATASET with them.")
 @click.option("--tune-robots", default="all", show_default=True, help="The robots of the --tune dataset to choose on.")
 @click.option("--samples", default=400, show_default=True, type=click.IntRange(min=4, max=100_000), help="Candidates --tune tries.")
+@click.option("--tune-motion", default="identify", show_default=True, type=click.Choice(("identify", "search")),  # data.tune.MOTION
+              help="--tune's command scale and lag: fitted by identify on the --tune robots and held, or searched with the rest.")
 @click.option("--save-settings", type=click.Path(dir_okay=False), help="Write the settings --tune chose (TOML).")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON (per robot and their mean) instead of a table.")
 @click.option("--plot", "plot_to", type=click.Path(dir_okay=False), help="Draw the first robot's replay (.png, .svg, .pdf).")
@@ -497,8 +499,8 @@ def future_work(runs, seed, settings, out, markdown, force):
               help="Times the log's time the animation plays at.")
 @click.option("--force", is_flag=True, help="Overwrite the --plot, --animate and --save-settings files.")
 @_clean_errors
-def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robots, samples, save_settings, as_json, plot_to, animate_to,
-           fps, speed, force):
+def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robots, samples, tune_motion, save_settings, as_json, plot_to,
+           animate_to, fps, speed, force):
     """Replay a robot's log (a MRCLAM dataset folder) through the filter and score it against the ground truth.
 
     With --tune OTHER, the settings are first chosen on OTHER (never on DATASET itself: the same folder is
@@ -530,7 +532,7 @@ def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robo
     numbers = None if robots == "all" else _robot_numbers(robots)
     tuned = None
     if tune_on:
-        tuned = _tune(data, numbers, tune_on, tune_robots, samples, kinds, base)
+        tuned = _tune(data, numbers, tune_on, tune_robots, samples, tune_motion, kinds, base)
         groups = [dict(tuned.overrides)]
         if save_settings:
             from .runtime.outputs import write_text
@@ -566,7 +568,7 @@ def replay(dataset, robots, filters, settings, settings_from, tune_on, tune_robo
             _console().print(f"wrote {animate_to}")
 
 
-def _tune(data, numbers, tune_on, tune_robots, samples, kinds, base):
+def _tune(data, numbers, tune_on, tune_robots, samples, motion, kinds, base):
     """The settings chosen on the --tune dataset, refused where it is the data to be replayed."""
     from .data import mrclam
     from .data.tune import tune
@@ -582,7 +584,7 @@ def _tune(data, numbers, tune_on, tune_robots, samples, kinds, base):
     if len(kinds) > 1 or (kinds and kinds[0] not in ("ukf", "ekf")):
         raise ValueError("--tune chooses the settings of one filter, the UKF's or the EKF's: give --filter ukf or --filter ekf")
     click.echo(f"choosing settings on {train.path.name} ({samples} candidates)", err=True)
-    result = tune(train, train_numbers, samples, filter_type=kinds[0] if kinds else base.get("filter.type", "ukf"), base=base)
+    result = tune(train, train_numbers, samples, filter_type=kinds[0] if kinds else base.get("filter.type", "ukf"), base=base, motion=motion)
     click.echo(f"chosen on {result.chosen_on}: position RMSE {result.metrics['position_rmse']:.4f} m, NEES "
                f"{result.metrics['nees']:.3f}, inside 95% {result.metrics['inside_95']:.3f}", err=True)
     return result

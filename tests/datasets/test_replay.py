@@ -179,3 +179,31 @@ def test_tune_chooses_on_one_robot_and_replays_another(short, tmp_path):
     assert again["position_rmse"] == pytest.approx(doc["robots"][0]["position_rmse"])
     res = CliRunner().invoke(main, ["replay", str(short.path), "--tune", str(short.path), "--samples", "8"])
     assert res.exit_code == 2 and "chosen on the robots they are judged on (1, 2)" in res.output
+
+
+def test_tune_holds_the_motion_identify_fits_and_the_keys_it_is_given(dataset):
+    from biotrack.data.tune import identified_motion, tune
+
+    motion = identified_motion(dataset, [1])
+    assert set(motion) == {"replay.command_scale", "replay.command_lag"} and 0.8 < motion["replay.command_scale"][0] < 1.1
+    held = tune(dataset, [1], 8)
+    assert all(c[key] == motion[key] for c, _ in held.candidates for key in motion)
+    assert {key: held.overrides[key] for key in motion} == motion
+    searched = tune(dataset, [1], 8, motion="search")
+    assert len({c["replay.command_lag"] for c, _ in searched.candidates}) > 1
+    given = tune(dataset, [1], 8, base={"replay.command_lag": 0.1, "sensor.range_std_slope": 0.02})  # the user's keys are not searched
+    assert all(c["replay.command_lag"] == 0.1 and c["sensor.range_std_slope"] == 0.02 for c, _ in given.candidates)
+    assert all(c["replay.command_scale"] == motion["replay.command_scale"] for c, _ in given.candidates)
+    with pytest.raises(ValueError, match="motion must be one of 'identify', 'search'"):
+        tune(dataset, [1], 8, motion="fit")
+
+
+def test_tune_searches_the_motion_where_the_log_is_too_short_to_identify_it(dataset, tmp_path):
+    out = tmp_path / "MRCLAM_Dataset6"
+    mrclam.write_excerpt(dataset, out, [1], 40, 4)
+    tiny = mrclam.load(out)
+    from biotrack.data.tune import tune
+
+    with pytest.warns(RuntimeWarning, match="the command scale and lag are searched, not identified"):
+        result = tune(tiny, [1], 8)
+    assert len({c["replay.command_lag"] for c, _ in result.candidates}) > 1

@@ -8,10 +8,18 @@ inside the band a consistent filter gives, so that what it chooses stays consist
 seen). It runs in two rounds, each one call of the compiled replay (a lane per robot and candidate): a
 random draw over ``SPACE``, then draws about the best few. The data it chose on is named in the result:
 report the settings on other data (``biotrack replay TEST --tune TRAIN``), never on that.
+
+How the robot answers its commands (``replay.command_scale`` and ``command_lag``) is by default not
+searched but fitted on the same robots by ``identify`` (the commands against the ground truth: physics,
+which the search would otherwise trade against the noises to fit the training robots' particular errors).
+On MRCLAM Dataset 6, choosing on 3 robots and judging on the other 2 over all 10 splits, this cut the
+held-out position RMSE from 0.205 m (0.123 to 0.429) with the scale and lag searched to 0.151 m (0.126 to
+0.190), the NEES from 4.38 to 3.38 (``benchmarks/README.md``).
 """
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
@@ -103,14 +111,25 @@ def _score(m):
     return m["position_rmse"] + (10.0 * (1.0 + off) if off > 0 else 0.0)
 
 
-def tune(dataset, robots=None, samples=400, seed=0, filter_type="ukf", base=None):
+MOTION = ("identify", "search")
+MOTION_KEYS = ("replay.command_scale", "replay.command_lag")
+
+
+def tune(dataset, robots=None, samples=400, seed=0, filter_type="ukf", base=None, motion="identify"):
     """Settings for ``filter_type`` chosen on ``robots`` of ``dataset`` (``samples`` candidates in all, half
-    drawn at random, half about the best); a ``TuneResult``. ``base``: overrides every candidate shares."""
+    drawn at random, half about the best); a ``TuneResult``. ``base``: overrides every candidate shares,
+    held as given (a key of ``SPACE`` it gives is not searched). ``motion``: "identify" (default) holds the
+    command scale and lag ``identify`` fits on the same robots (the module says why; where the logs are too
+    short for it, a warning says so and they are searched), "search" draws them with the rest."""
     if not (isinstance(samples, int) and samples >= 4):
         raise ValueError(f"samples must be a whole number >= 4, got {samples!r}")
     if filter_type not in replays.COMPILED:
         raise ValueError(f"filter_type must be one the compiled replay runs ({', '.join(replays.COMPILED)}), got {filter_type!r}")
+    if motion not in MOTION:
+        raise ValueError(f"motion must be one of {', '.join(map(repr, MOTION))}, got {motion!r}")
     base = dict(base or {})
+    if motion == "identify" and not all(key in base for key in MOTION_KEYS):
+        base = {**identified_motion(dataset, robots), **base}
     dt = replays.settings(base, dataset).scenario.dt
     rng = np.random.default_rng(seed)
     first = [_draw(rng, filter_type, dt) for _ in range(samples // 2)]
@@ -121,10 +140,25 @@ def tune(dataset, robots=None, samples=400, seed=0, filter_type="ukf", base=None
     point, metrics = min(scored, key=lambda c: _score(c[1]))
     numbers = [r.number for r in dataset.robots] if robots is None else list(robots)
     where = f"{dataset.path.name}, robots {', '.join(map(str, numbers))}"
-    return TuneResult({**base, **_overrides(filter_type, dt, *point)}, metrics,
-                      [({**base, **_overrides(filter_type, dt, *p)}, m) for p, m in scored], where)
+    return TuneResult({**_overrides(filter_type, dt, *point), **base}, metrics,
+                      [({**_overrides(filter_type, dt, *p), **base}, m) for p, m in scored], where)
 
 
 def _evaluate(dataset, robots, points, filter_type, dt, base):
-    result = replays.replay(dataset, robots, [{**base, **_overrides(filter_type, dt, *p)} for p in points])
+    result = replays.replay(dataset, robots, [{**_overrides(filter_type, dt, *p), **base} for p in points])
     return [(p, result.metrics(i)["mean"]) for i, p in enumerate(points)]
+
+
+def identified_motion(dataset, robots=None):
+    """The command scale and lag ``identify`` fits on ``robots`` of ``dataset`` (no interval), as replay
+    overrides; none (a warning says why) where the logs are too short to fit them."""
+    from .identify import _round, identify
+
+    try:
+        fitted = identify(dataset, robots, bootstrap=0).values
+    except ValueError as exc:
+        warnings.warn(f"tune: the command scale and lag are searched, not identified: {exc}", RuntimeWarning, stacklevel=3)
+        return {}
+    s_v, s_w, lag = (fitted[k].value for k in ("s_v", "s_w", "lag"))
+    lo, hi = SPACE["replay.command_lag"]
+    return {"replay.command_scale": [_round(s_v), _round(s_w)], "replay.command_lag": _round(min(max(lag, lo), hi))}
