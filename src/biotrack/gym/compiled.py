@@ -2,11 +2,12 @@
 
 A robot is one run of ``sim.batch``'s loop cut at its steps: ``start`` is the loop's start (the
 world's, ``cycle.world_start``, the filter's P0 and, for a sensor of its own, its first sample fused,
-``cycle.sensor_start``), ``step`` one pass of command -> world_step -> estimate with the agent's action on
-the command (a sensor of its own: the prediction with the command or the wheel odometry, then its
-sample fused where one is due) (``restart`` the robots whose episode ended, in
-robot order, then ``advance`` the others, in ranges that threads may share). The cycle's halves are called as the loop calls
-them, so an episode whose actions change nothing (a zero residual) is that run of ``simulate``.
+``cycle.sensor_start``); ``step`` is one pass of command -> world_step -> estimate with the agent's action
+on the command, the estimate predicted with the command or the wheel odometry and corrected with the
+world's pose reading or, where one is due, a sensor's own sample. ``restart`` starts the robots whose
+episode ended, in robot order, then ``advance`` steps the others, in ranges that threads may share. The
+cycle's halves are called as the loop calls them, so an episode whose actions change nothing (a zero
+residual) is that run of ``simulate``.
 
 Each robot's state lives in the arrays of ``Robots`` (row j: robot j), which the kernels update in
 place; what does not change over an episode is in ``Task`` (the agent's side) and in ``batch.Loop``
@@ -27,7 +28,7 @@ from ..estimation.health import MISSING, STOPPED, USED
 from ..noise.pcg64 import run_state
 from ..robot import body_error
 from ..sensors import compiled as sensors
-from ..sensors import odometry
+from ..sensors import faults, odometry
 from ..sim import cycle, kinds
 
 OBSERVATIONS = ("e_X", "e_Y", "e_theta", "v_d", "w_d", "v", "w")
@@ -65,10 +66,6 @@ class Robots(NamedTuple):
     sensor_held: np.ndarray  # float64 (parts * m, N): the sample a stuck sensor repeats
     ring: np.ndarray  # float64 (2 lag + 2, N): the odometry's lag line (``sensors.odometry.measure``)
     odometry_gens: np.ndarray  # uint64 (N, 4): the odometry's noise's stream
-
-
-ROBOT_ARRAYS = 19
-"""The arrays of ``Robots`` before the sensor's and the odometry's."""
 
 
 def robots(n, words, state_size, counters, readings=1, lag=0):
@@ -192,14 +189,10 @@ def _estimate(R, j, L, S, k, x, P, v, w, z):
         return x, P, status | MISSING
     p = (R.pose[j, 0], R.pose[j, 1], R.pose[j, 2])
     g = (R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3])
-    f = R.fault_gens
-    fg = ((f[j, 0, 0], f[j, 0, 1], f[j, 0, 2], f[j, 0, 3]), (f[j, 1, 0], f[j, 1, 1], f[j, 1, 2], f[j, 1, 3]),
-          (f[j, 2, 0], f[j, 2, 1], f[j, 2, 2], f[j, 2, 3]))
-    g, fg, _ = sensors.sample(S.kind, Sn.params, Sn.marks, Sn.faults, p, (k + 1) * dt, Sn.coefficient[k + 1], g, fg, R.errors, R.readings,
-                              R.sensor_held, j)
+    g, fg, _ = sensors.sample(S.kind, Sn.params, Sn.marks, Sn.faults, p, (k + 1) * dt, Sn.coefficient[k + 1], g,
+                              faults.take_fault_gens(R.fault_gens, j), R.errors, R.readings, R.sensor_held, j)
     R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3] = g
-    for i in range(3):
-        f[j, i, 0], f[j, i, 1], f[j, i, 2], f[j, i, 3] = fg[i]
+    faults.put_fault_gens(R.fault_gens, j, fg)
     x, P, fused = cycle.fuse_sample(L.filter_kind, S.kind, Sn.params, Sn.marks, L.filter, x, P, R.readings, j)
     return x, P, status | fused
 

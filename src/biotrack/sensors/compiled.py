@@ -127,25 +127,12 @@ def sample(kind, S, marks, Q, pose, t, a, gen, fault_gens, e, out, held, j):
     return gen, fault_gens, flags
 
 
-@jit_inline
-def _gen(a, i, r):
-    return a[i, r, 0], a[i, r, 1], a[i, r, 2], a[i, r, 3]
-
-
-@jit_inline
-def _put_gen(a, i, r, g):
-    a[i, r, 0], a[i, r, 1], a[i, r, 2], a[i, r, 3] = g
-
-
 @jit
 def sample_all(kind, S, marks, Q, poses, t, a, gens, fault_gens, e, out, held, flags):
     """``sample`` for every run: poses (runs, 3), generators (runs, 4) and fault generators (runs, 3, 4)
     advanced in place, errors, readings and held samples (parts * m, runs), the fault flags into flags (runs,)."""
     for j in range(poses.shape[0]):
-        fg = (_gen(fault_gens, j, 0), _gen(fault_gens, j, 1), _gen(fault_gens, j, 2))
         g, fg, flags[j] = sample(kind, S, marks, Q, (poses[j, 0], poses[j, 1], poses[j, 2]), t, a, (gens[j, 0], gens[j, 1], gens[j, 2], gens[j, 3]),
-                                 fg, e, out, held, j)
+                                 faults.take_fault_gens(fault_gens, j), e, out, held, j)
         gens[j, 0], gens[j, 1], gens[j, 2], gens[j, 3] = g
-        _put_gen(fault_gens, j, 0, fg[0])
-        _put_gen(fault_gens, j, 1, fg[1])
-        _put_gen(fault_gens, j, 2, fg[2])
+        faults.put_fault_gens(fault_gens, j, fg)

@@ -161,6 +161,20 @@ def fault_streams(words, run, size):
 
 
 @jit_inline
+def take_fault_gens(a, j):
+    """Robot j's fault streams (``fault_streams``) from row j of a (robots, 3, 4)."""
+    return ((a[j, 0, 0], a[j, 0, 1], a[j, 0, 2], a[j, 0, 3]), (a[j, 1, 0], a[j, 1, 1], a[j, 1, 2], a[j, 1, 3]),
+            (a[j, 2, 0], a[j, 2, 1], a[j, 2, 2], a[j, 2, 3]))
+
+
+@jit_inline
+def put_fault_gens(a, j, g):
+    """Write robot j's fault streams g into row j of a (robots, 3, 4)."""
+    for r in range(3):
+        a[j, r, 0], a[j, r, 1], a[j, r, 2], a[j, r, 3] = g[r]
+
+
+@jit_inline
 def draw(q, t, streams):
     """A reading's fault draws (one of each kind, whether or not it is faulted, so that one kind of fault does
     not move another's) at time t: the pose offset of the bias and the outlier, the flags so far, whether

@@ -204,20 +204,6 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
             status_[j] = (status_[j] & ~MISSING) | status
 
 
-@jit_inline
-def _take_fault_gens(a, j):
-    """Lane j's fault streams (``sensors.faults.fault_streams``) from a (lanes, 3, 4)."""
-    return ((a[j, 0, 0], a[j, 0, 1], a[j, 0, 2], a[j, 0, 3]), (a[j, 1, 0], a[j, 1, 1], a[j, 1, 2], a[j, 1, 3]),
-            (a[j, 2, 0], a[j, 2, 1], a[j, 2, 2], a[j, 2, 3]))
-
-
-@jit_inline
-def _put_fault_gens(a, j, g):
-    a[j, 0, 0], a[j, 0, 1], a[j, 0, 2], a[j, 0, 3] = g[0]
-    a[j, 1, 0], a[j, 1, 1], a[j, 1, 2], a[j, 1, 3] = g[1]
-    a[j, 2, 0], a[j, 2, 1], a[j, 2, 2], a[j, 2, 3] = g[2]
-
-
 @jit_piece
 def _odometry_steps(lanes, Sn, k, v_, w_, states, ring, ogen, uo_v, uo_w):
     """Every lane's wheel odometry of step k (``sensors.odometry``) into uo_v, uo_w: the input the filter predicts with."""
@@ -246,7 +232,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     # ``sensor_kind != THESIS_SENSOR`` is written out at each branch: a comparison of two constants, which numba
     # prunes before compiling (a flag computed from it would not be), so the thesis's loop compiles none of the rest
     size = int(Sn.params[sensors.M] * Sn.params[sensors.PARTS]) if sensor_kind != THESIS_SENSOR else 1
-    r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream,
+    r_, e_, sgen = np.empty((size, B)), np.empty((size, B)), np.empty((B, 4), dtype=np.uint64)  # a sensor of its own: readings, errors, stream;
     s_held, sfgen = np.empty((size, B)), np.zeros((B, 3, 4), dtype=np.uint64)  # the sample a stuck sensor repeats, the faults' streams
     sensor_faults = sensor_kind != THESIS_SENSOR and Sn.faults[faults.ACTIVE] != 0.0
     lag = int(Sn.odometry[odometry.LAG]) if use_odometry else 0
@@ -353,12 +339,12 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 for j in range(lanes):
                     if Sn.due[k + 1]:
                         g = (sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3])
-                        fg = _take_fault_gens(sfgen, j)
+                        fg = faults.take_fault_gens(sfgen, j)
                         g, fg, flags_[j] = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, _get3(p_, j), t_next, Sn.coefficient[k + 1],
                                                           g, fg, e_, r_, s_held, j)
                         sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
                         if sensor_faults:
-                            _put_fault_gens(sfgen, j, fg)
+                            faults.put_fault_gens(sfgen, j, fg)
                         _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
                     else:
                         _set3(z_, j, (math.nan, math.nan, math.nan))

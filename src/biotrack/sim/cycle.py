@@ -49,7 +49,7 @@ from ..robot import body_error
 from ..sensors import compiled as sensors
 from ..sensors import odometry
 from ..sensors.base import STREAM as SENSOR_STREAM
-from ..sensors.faults import ACTIVE, STUCK_SOURCE, FaultsConfig, fault_streams, inject
+from ..sensors.faults import ACTIVE, STUCK_SOURCE, FaultsConfig, fault_streams, inject, put_fault_gens
 from ..specs import spec_of
 
 # ---- the world: slots of the noise's parameter vector --------------------------------------------
@@ -310,9 +310,7 @@ def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, 
     fg = fault_streams(words, run, Sn.due.size) if Sn.faults[ACTIVE] != 0.0 else (g, g, g)
     g, fg, _ = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, p, -math.inf, Sn.coefficient[0], g, fg, errors, r, held, j)
     _put4(gens, j, g)
-    _put4(fault_gens[j], 0, fg[0])
-    _put4(fault_gens[j], 1, fg[1])
-    _put4(fault_gens[j], 2, fg[2])
+    put_fault_gens(fault_gens, j, fg)
     return fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, Sn.start, P, r, j)
 
 
