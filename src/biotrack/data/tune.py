@@ -14,7 +14,7 @@ searched but fitted on the same robots by ``identify`` (the commands against the
 which the search would otherwise trade against the noises to fit the training robots' particular errors).
 On MRCLAM Dataset 6, choosing on 3 robots and judging on the other 2 over all 10 splits, this cut the
 held-out position RMSE from 0.205 m (0.123 to 0.429) with the scale and lag searched to 0.151 m (0.126 to
-0.190), the NEES from 4.38 to 3.38 (``benchmarks/README.md``).
+0.190), the NEES from 4.38 to 3.38 (``docs/replay.md``, ``benchmarks/tune_cross_validation.py``).
 """
 
 import dataclasses
