@@ -1,16 +1,18 @@
 """Speed of the closed loop on each sensor kind, side by side in one run: robot-steps per second of
 ``simulate_metrics`` on the thesis's circle (bioinspired law, UKF, 1000 steps) read by the thesis's pose
-sensor, by a position sensor (10 Hz) and by a landmark sensor (5 landmarks, 5 Hz), each the median of
-repeats after a warm-up call (compile time left out), all in the compiled loop.
+sensor, by a position sensor (10 Hz) and by a landmark sensor (5 landmarks, 5 Hz; on time, and 0.1 s
+late), each the median of repeats after a warm-up call (compile time left out), all in the compiled loop.
 
     python benchmarks/sensors.py [--runs 2000] [--repeats 5] [--baseline SRC]
 
 The thesis's sensor takes the loop's branch-free step (predict and update in SIMD lanes); every other
 sensor the prediction in lanes and, at the steps it reads, each lane's readings one after the other. The
-pose read every step through that second path is timed too, for what the path itself costs. The ratios
-are against the thesis's sensor. Each cell runs in a process of its own; ``--baseline SRC`` (the ``src``
-folder of another checkout, e.g. ``git archive COMMIT src | tar -x -C DIR``) times the thesis's sensor
-there too, in turn with this checkout's, for what the sensors cost the thesis's loop.
+pose read every step through that second path is timed too, for what the path itself costs. A late
+sensor's filter predicts lane by lane from its lagged belief through the inputs since (10 predictions a
+step at 0.1 s), so its cost grows with the delay. The ratios are against the thesis's sensor. Each cell
+runs in a process of its own; ``--baseline SRC`` (the ``src`` folder of another checkout, e.g. ``git
+archive COMMIT src | tar -x -C DIR``) times the thesis's sensor there too, in turn with this checkout's,
+for what the sensors cost the thesis's loop.
 """
 
 import argparse
@@ -29,6 +31,7 @@ CASES = {
     "pose, the sensors' path": ("circle-noise", {"sensor.rate": 100.0}),
     "position, 10 Hz": ("circle-position", {}),
     "landmarks, 5 at 5 Hz": ("circle-landmarks", {}),
+    "landmarks, 5 at 5 Hz, 0.1 s late": ("circle-landmarks", {"sensor.delay": 0.1}),
 }
 
 

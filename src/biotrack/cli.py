@@ -488,7 +488,7 @@ def future_work(runs, seed, settings, out, markdown, force):
               help="Choose the settings on this other dataset first (the UKF's or EKF's), then replay DATASET with them.")
 @click.option("--tune-robots", default="all", show_default=True, help="The robots of the --tune dataset to choose on.")
 @click.option("--samples", default=400, show_default=True, type=click.IntRange(min=4, max=100_000), help="Candidates --tune tries.")
-@click.option("--tune-motion", default="identify", show_default=True, type=click.Choice(("identify", "search")),  # data.tune.MOTION
+@click.option("--tune-motion", default="identify", show_default=True, type=click.Choice(("identify", "search")),  # data.tune.MOTION (a test holds them equal)
               help="--tune's command scale and lag: fitted by identify on the --tune robots and held, or searched with the rest.")
 @click.option("--save-settings", type=click.Path(dir_okay=False), help="Write the settings --tune chose (TOML).")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON (per robot and their mean) instead of a table.")

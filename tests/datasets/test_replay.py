@@ -198,6 +198,13 @@ def test_tune_holds_the_motion_identify_fits_and_the_keys_it_is_given(dataset):
         tune(dataset, [1], 8, motion="fit")
 
 
+def test_the_commands_tune_motion_offers_the_motions_tune_takes():
+    from biotrack.data.tune import MOTION
+
+    (option,) = [p for p in main.commands["replay"].params if p.name == "tune_motion"]
+    assert tuple(option.type.choices) == MOTION and option.default == MOTION[0]
+
+
 def test_tune_searches_the_motion_where_the_log_is_too_short_to_identify_it(dataset, tmp_path):
     out = tmp_path / "MRCLAM_Dataset6"
     mrclam.write_excerpt(dataset, out, [1], 40, 4)

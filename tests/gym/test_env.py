@@ -55,6 +55,8 @@ def _episode(env, info, action=(0.0, 0.0)):
     ("circle-landmarks", {"T": 3.0}),  # a sensor of its own, at its own rate
     ("line-position", {"T": 3.0, "faults.dropout_probability": 0.3, "faults.outlier_probability": 0.1, "faults.outlier_size": 0.2}),
     ("create-line", {"T": 5.0}),  # the landmark camera, the filter on the wheel odometry, a limited plant
+    ("circle-landmarks", {"T": 3.0, "sensor.delay": 0.05}),  # a late sensor: the lagged belief and its rings
+    ("line-position", {"T": 3.0, "sensor.delay": 0.2, "filter.input": "odometry", "faults.dropout_probability": 0.2}),
     ("line-noise", {"T": 3.0, "filter.input": "odometry", "odometry.scale": [1.1, 0.9], "odometry.lag": 0.03, "odometry.noise": [1e-4, 1e-4]}),
 ])
 def test_a_zero_residual_is_simulates_run(scenario, overrides):
@@ -175,11 +177,6 @@ def test_one_seed_for_the_vector_env_gives_the_runs_of_one_simulation():
                                rtol=0, atol=1e-12)
     _, _, _, _, info = envs.step(np.full((3, 2), np.nan, dtype=np.float32))  # the autoreset (actions not read): the next runs
     np.testing.assert_array_equal(info["run"], [3, 4, 5])
-
-
-def test_a_late_sensor_is_refused_naming_it():
-    with pytest.raises(ValueError, match=r"fuses each reading at the step it is taken; sensor.delay \(0.05 s\)"):
-        TrackingEnv("circle-landmarks", overrides={"sensor.delay": 0.05})
 
 
 @pytest.mark.parametrize("scenario", biotrack.shipped_scenarios())

@@ -36,7 +36,7 @@ def _due(sc):
     ("circle-landmarks", {}),
     ("line-position", {}),
     ("line-noise", {"sensor.rate": 20.0}),
-    ("circle-landmarks", {"sensor.delay": 0.05}),  # the objects only: the faults are those of the reading when taken
+    ("circle-landmarks", {"sensor.delay": 0.05}),  # a late sensor: the faults are those of the reading when taken
 ])
 def test_the_compiled_loop_injects_the_faults_of_every_sensor_as_the_objects_do(name, keys):
     sc = biotrack.load_scenario(name, {**EVERY_FAULT, **keys})

@@ -227,6 +227,9 @@ def _object_twin(component):
     ("line-position", {}),
     ("line-landmarks", {"sensor.correlation_time": 0.5, "sensor.range_std_slope": 0.01}),
     ("line-noise", {"sensor.rate": 20.0, "sensor.correlation_time": 0.2}),
+    ("circle-landmarks", {"sensor.delay": 0.05}),  # a late sensor: the lagged belief and its rings
+    ("line-position", {"sensor.delay": 0.3, "filter.type": "ekf", "filter.input": "odometry"}),
+    ("line-noise", {"sensor.rate": 20.0, "sensor.delay": 0.01}),  # the pose, a step late
 ])
 def test_the_compiled_loop_reads_every_sensor_as_the_objects_do_to_1e_12(name, keys):
     sc = biotrack.load_scenario(name, keys)
@@ -241,6 +244,17 @@ def test_the_compiled_loop_reads_every_sensor_as_the_objects_do_to_1e_12(name, k
         np.testing.assert_allclose(streamed[metric], values, rtol=1e-9, atol=1e-12, err_msg=metric)
 
 
-def test_a_late_sensor_runs_through_the_objects():
-    sc = biotrack.load_scenario("circle-landmarks", {"sensor.delay": 0.05})
-    assert not cycle.compiled_path(sc.controller.build(), sc.build_filter(), sc.plant, sensor=sc.sensor)
+def test_a_late_sensor_starts_from_the_prior_and_fuses_its_first_reading_when_it_arrives():
+    """Until the first reading arrives (d steps on) the estimate is the start pose predicted with the
+    commands, MISSING; at step d the reading of time 0 is fused (the landmarks' 5 Hz: the next at 20 + d)."""
+    d = 5
+    sc = biotrack.load_scenario("circle-landmarks", {"sensor.delay": d * 0.01})
+    late = biotrack.simulate(sc, runs=[0, 1])
+    on_time = biotrack.simulate(biotrack.load_scenario("circle-landmarks"), runs=[0, 1])
+    assert np.all(late.measurement_status[:, :d] & biotrack.StepStatus.MISSING)
+    for k in (d, 20 + d):
+        assert not np.any(late.measurement_status[:, k] & biotrack.StepStatus.MISSING)
+    assert np.all(late.measurement_status[:, d + 1:20 + d] & biotrack.StepStatus.MISSING)
+    np.testing.assert_array_equal(late.estimate[:, 0], np.tile(sc.start_estimate, (2, 1)))
+    np.testing.assert_array_equal(late.readings[:, 0], on_time.readings[:, 0])
+    assert np.mean(late.metrics().per_run["estimation_rmse"]) > np.mean(on_time.metrics().per_run["estimation_rmse"])

@@ -11,8 +11,8 @@ Importing this module registers it (extra ``biotrack[gym]``)::
 (a shipped name, a TOML file or a ``Scenario``, with ``overrides`` as the CLI's ``--set``): its
 reference, noise, filter, plant, sensor, faults and limits as the scenario says, run by the compiled cycle
 of ``sim.cycle`` (command -> world_step -> estimate), one step of the scenario's dt per step. Every sensor
-(``biotrack.sensors``: the pose, a position, landmarks, at their own rate) but a late one (``sensor.delay``,
-refused), and the filter predicting with the command or the wheel odometry (``filter.input``).
+(``biotrack.sensors``: the pose, a position, landmarks, at their own rate and delay), and the filter
+predicting with the command or the wheel odometry (``filter.input``).
 
 - Observation (float32, 7): the body-frame error (e_X, e_Y, e_theta) (2.55) of the filter's estimate
   against the reference P_d(t_k), conditioned as the laws take it (``control.base.condition_error``) and

@@ -66,11 +66,17 @@ class Robots(NamedTuple):
     sensor_held: np.ndarray  # float64 (parts * m, N): the sample a stuck sensor repeats
     ring: np.ndarray  # float64 (2 lag + 2, N): the odometry's lag line (``sensors.odometry.measure``)
     odometry_gens: np.ndarray  # uint64 (N, 4): the odometry's noise's stream
+    # a sensor whose readings reach the filter d steps late (``cycle.fuse_late``; d = 0: one column, unread)
+    lagged_x: np.ndarray  # float64 (3, N): the lagged belief's estimate
+    lagged_P: np.ndarray  # float64 (6, N): and its covariance, upper triangle
+    input_ring: np.ndarray  # float64 (2 (d + 1), N): the filter's inputs of the last d + 1 steps
+    reading_ring: np.ndarray  # float64 ((d + 1) parts * m, N): the samples of the last d + 1 steps
 
 
-def robots(n, words, state_size, counters, readings=1, lag=0):
-    """``Robots`` for n robots, a sensor's sample of ``readings`` numbers and an odometry ``lag`` steps
-    late; ``words`` (n, w) and their counts set later by ``seed``."""
+def robots(n, words, state_size, counters, readings=1, lag=0, delay=0):
+    """``Robots`` for n robots, a sensor's sample of ``readings`` numbers ``delay`` steps late and an
+    odometry ``lag`` steps late; ``words`` (n, w) and their counts set later by ``seed``."""
+    late = n if delay else 1
     return Robots(
         np.zeros((n, words), dtype=np.uint64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
         np.zeros(counters, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
@@ -79,6 +85,7 @@ def robots(n, words, state_size, counters, readings=1, lag=0):
         np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_),
         np.zeros((readings, n)), np.zeros((readings, n)), np.zeros((n, 4), dtype=np.uint64), np.zeros((n, 3, 4), dtype=np.uint64),
         np.zeros((readings, n)), np.zeros((2 * lag + 2, n)), np.zeros((n, 4), dtype=np.uint64),
+        np.zeros((3, late)), np.zeros((6, late)), np.zeros((2 * (delay + 1), late)), np.zeros(((delay + 1) * readings, late)),
     )
 
 
@@ -144,13 +151,14 @@ def _begin(R, j, L, W, S, P0):
     R.run[j], R.k[j] = run, 0
     words = R.words[j, : R.word_count[j]]
     p, _, x, lam, gens, held = cycle.world_start(W, cycle.variant(W), words, run, R.plant, j)
-    P, repaired = P0, 0
-    if L.filter_kind != pose.NO_FILTER:  # as sim.batch: the kernels take a healthy P
-        P, repaired = pose.checked_covariance(P0)
+    P, repaired = cycle.start_covariance(L.filter_kind, P0)
     status = USED
     if S.kind != kinds.THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
+        prior = P
         x, P, status = cycle.sensor_start(L.filter_kind, S.kind, S.loop, L.filter, words, run, p, P, R.errors, R.readings, R.sensor_gens,
                                           R.fault_gens, R.sensor_held, j)
+        if S.loop.delay > 0:  # which reaches the filter d steps on: until then the prior
+            x, P, status = cycle.late_start(S.loop.start, prior, R.readings, R.lagged_x, R.lagged_P, R.reading_ring, j)
         status |= repaired
     if S.odometry:
         g = run_state(words, run, odometry.STREAM)
@@ -175,7 +183,7 @@ def start(R, L, W, S, T, ref, v_d, w_d, P0, which, obs):
 def _estimate(R, j, L, S, k, x, P, v, w, z):
     """Robot j's filter step k after the plant moved with (v, w) (the world's reading z, the thesis's
     sensor's): predict with the command or the wheel odometry, correct with z or, for a sensor of its own,
-    with its sample of step k + 1 where one is due; (x, P, status)."""
+    with its sample of step k + 1 where one is due (late: ``cycle.fuse_late``); (x, P, status)."""
     dt = L.dt
     if S.odometry:
         g = (R.odometry_gens[j, 0], R.odometry_gens[j, 1], R.odometry_gens[j, 2], R.odometry_gens[j, 3])
@@ -183,16 +191,19 @@ def _estimate(R, j, L, S, k, x, P, v, w, z):
         R.odometry_gens[j, 0], R.odometry_gens[j, 1], R.odometry_gens[j, 2], R.odometry_gens[j, 3] = g
     if S.kind == kinds.THESIS_SENSOR:
         return cycle.estimate(L.filter_kind, L.filter, x, P, v, w, dt, z)
-    x, P, status = pose.predict(L.filter_kind, L.filter, x, P, v, w, dt)
     Sn = S.loop
+    if Sn.due[k + 1]:
+        p = (R.pose[j, 0], R.pose[j, 1], R.pose[j, 2])
+        g = (R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3])
+        g, fg, _ = sensors.sample(S.kind, Sn.params, Sn.marks, Sn.faults, p, (k + 1) * dt, Sn.coefficient[k + 1], g,
+                                  faults.take_fault_gens(R.fault_gens, j), R.errors, R.readings, R.sensor_held, j)
+        R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3] = g
+        faults.put_fault_gens(R.fault_gens, j, fg)
+    if Sn.delay > 0:
+        return cycle.fuse_late(L.filter_kind, S.kind, Sn, L.filter, dt, k, v, w, R.readings, R.lagged_x, R.lagged_P, R.input_ring, R.reading_ring, j)
+    x, P, status = pose.predict(L.filter_kind, L.filter, x, P, v, w, dt)
     if not Sn.due[k + 1]:
         return x, P, status | MISSING
-    p = (R.pose[j, 0], R.pose[j, 1], R.pose[j, 2])
-    g = (R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3])
-    g, fg, _ = sensors.sample(S.kind, Sn.params, Sn.marks, Sn.faults, p, (k + 1) * dt, Sn.coefficient[k + 1], g,
-                              faults.take_fault_gens(R.fault_gens, j), R.errors, R.readings, R.sensor_held, j)
-    R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3] = g
-    faults.put_fault_gens(R.fault_gens, j, fg)
     x, P, fused = cycle.fuse_sample(L.filter_kind, S.kind, Sn.params, Sn.marks, L.filter, x, P, R.readings, j)
     return x, P, status | fused
 

@@ -66,9 +66,6 @@ class _Robots:
         if action not in ACTIONS:
             raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}, got {action!r}")
         controller, filt = sc.controller.build(), sc.build_filter()
-        if sc.sensor.delay > 0:
-            raise ValueError(f"scenario {sc.name!r}: the environment fuses each reading at the step it is taken; sensor.delay "
-                             f"({sc.sensor.delay:g} s) runs through simulate's loop over steps only")
         if not cycle.compiled_path(controller, filt, sc.plant, sensor=sc.sensor):
             raise ValueError(f"scenario {sc.name!r}: controller.type {sc.controller.type!r} with filter.type {sc.filter.type!r} has no compiled "
                              "cycle; the environment runs the compiled cycle only (controllers other than mpc, filters none, ekf or ukf)")
@@ -107,13 +104,14 @@ class _Robots:
         self.S = compiled.Sensing(sensor_kind, sensor, sc.filter.input == "odometry")
         self._readings = 1 if sc.sensor.is_thesis else sc.sensor.kind.SIZE * len(sc.sensor.parts())
         self._lag = int(sensor.odometry[odometry.LAG]) if self.S.odometry else 0
+        self._delay = sensor.delay
         self._check_memory(n, sc, trails)
         high = np.array([max_error, max_error, math.pi, v_max, w_max, v_max, w_max])
         scale = np.array(scale_residual if action == "residual" else [v_max, w_max])
         self.T = compiled.Task(action == "residual", scale, high, np.array(weights), max_error, float(controller.soft_start_tau))
         self.P0 = pose.sym6(sc.initial_covariance)
         self.high = high.astype(np.float32)
-        self.R = compiled.robots(n, len(seed_words(sc.seed)), self.W.state_size, n, self._readings, self._lag)
+        self.R = compiled.robots(n, len(seed_words(sc.seed)), self.W.state_size, n, self._readings, self._lag, self._delay)
         self._seeds(sc.seed, None, np.ones(n, dtype=np.bool_))
         self.obs = np.zeros((n, 7), dtype=np.float32)
         self.trails = render.Trails(n, sc.steps) if trails else None
@@ -121,7 +119,8 @@ class _Robots:
 
     def _check_memory(self, n, sc, trails):
         """Refuse N robots that would not fit in the memory available (``resources``), before allocating."""
-        per_robot = ROBOT_BYTES + 8 * (len(seed_words(sc.seed)) + self.W.state_size + 3 * self._readings + 2 * self._lag)
+        late = 9 + 2 * (self._delay + 1) + (self._delay + 1) * self._readings if self._delay else 0  # a late sensor's belief and rings
+        per_robot = ROBOT_BYTES + 8 * (len(seed_words(sc.seed)) + self.W.state_size + 3 * self._readings + 2 * self._lag + late)
         per_robot += render.Trails.bytes_per_robot(sc.steps) if trails else 0
         need, have = n * per_robot, resources.available_memory()
         if have is not None and need > resources.USABLE * have:

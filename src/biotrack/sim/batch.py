@@ -57,6 +57,7 @@ class SensorLoop(NamedTuple):
     start: tuple  # the filter's first estimate: the start pose and the estimate's offset
     odometry: tuple  # ``sensors.odometry`` slots: the filter predicts with the wheels' odometry when ``filter.input`` says so
     faults: np.ndarray  # ``sensors.faults`` slots: the faults of its readings
+    delay: int  # how many steps late a reading reaches the filter (``_late_steps``)
 
 
 @jit
@@ -205,6 +206,18 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
 
 
 @jit_piece
+def _late_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, v_, w_, r_, stopped_, xl_, Pl_, u_ring, r_ring):
+    """The filter's half of step k for every lane when a reading reaches the filter ``Sn.delay`` steps after
+    it is taken (``cycle.fuse_late``), lane by lane."""
+    for j in range(lanes):
+        x, P, status = cycle.fuse_late(filter_kind, sensor_kind, Sn, L.filter, L.dt, k, v_[j], w_[j], r_, xl_, Pl_, u_ring, r_ring, j)
+        _set3(x_, j, x)
+        _set6(P_, j, P)
+        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        status_[j] = status | extra_[j]
+
+
+@jit_piece
 def _odometry_steps(lanes, Sn, k, v_, w_, states, ring, ogen, uo_v, uo_w):
     """Every lane's wheel odometry of step k (``sensors.odometry``) into uo_v, uo_w: the input the filter predicts with."""
     for j in range(lanes):
@@ -237,6 +250,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     sensor_faults = sensor_kind != THESIS_SENSOR and Sn.faults[faults.ACTIVE] != 0.0
     lag = int(Sn.odometry[odometry.LAG]) if use_odometry else 0
     ring, ogen, uo_v, uo_w = np.zeros((2 * lag + 2, B)), np.empty((B, 4), dtype=np.uint64), np.empty(B), np.empty(B)  # the odometry's
+    late = Sn.delay > 0 if sensor_kind != THESIS_SENSOR else False
+    held_for = Sn.delay + 1 if late else 0  # a late sensor's rings and lagged beliefs (``cycle.fuse_late``)
+    u_ring, r_ring, xl_, Pl_ = np.empty((2 * held_for, B)), np.empty((held_for * size, B)), np.empty((3, B)), np.empty((6, B))
     physical = W.state_size > signals.FIRST
     dt = L.dt
     steps = v_d.size - 1
@@ -251,13 +267,14 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
     acc = np.empty((streaming.SLOTS, B))
     # the loop works on borrowed views (no atomic reference counts as they pass into the pieces), the owners kept to the end
     owners = (p_, z_, x_, lam_, held_, P_, x_before, P_before, law_s, v_, w_, status_, extra_, flags_, stopped_, exact_, keys, gens, states, acc,
-              r_, e_, sgen, s_held, sfgen, ring, ogen, uo_v, uo_w)
+              r_, e_, sgen, s_held, sfgen, ring, ogen, uo_v, uo_w, u_ring, r_ring, xl_, Pl_)
     p_, z_, x_, lam_, held_, P_ = borrowed(p_), borrowed(z_), borrowed(x_), borrowed(lam_), borrowed(held_), borrowed(P_)
     x_before, P_before, law_s, v_, w_ = borrowed(x_before), borrowed(P_before), borrowed(law_s), borrowed(v_), borrowed(w_)
     status_, extra_, flags_, stopped_, exact_ = borrowed(status_), borrowed(extra_), borrowed(flags_), borrowed(stopped_), borrowed(exact_)
     keys, gens, states, acc = borrowed(keys), borrowed(gens), borrowed(states), borrowed(acc)
     r_, e_, sgen, s_held, sfgen = borrowed(r_), borrowed(e_), borrowed(sgen), borrowed(s_held), borrowed(sfgen)
     ring, ogen, uo_v, uo_w = borrowed(ring), borrowed(ogen), borrowed(uo_v), borrowed(uo_w)
+    u_ring, r_ring, xl_, Pl_ = borrowed(u_ring), borrowed(r_ring), borrowed(xl_), borrowed(Pl_)
     fv, fw = (uo_v, uo_w) if use_odometry else (v_, w_)  # what the filter predicts with: the odometry, or the command
     draws_kept = V[cycle.V_TAILS] or V[cycle.V_FAULTS]  # else the Gaussian stream's key is all a lane draws from
     for base in range(lo, hi, lanes):
@@ -271,15 +288,16 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             _set3(held_, j, held)
             cycle.put_gens(gens, j, g)
             keys[0, j], keys[1, j] = g[0][0], g[0][1]
-            P, repaired = P0, 0
-            if filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once
-                P, repaired = pose.checked_covariance(P0)
+            P, repaired = cycle.start_covariance(filter_kind, P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
+                P_prior = P
                 x, P, status = cycle.sensor_start(filter_kind, sensor_kind, Sn, L.filter, words, run_ids[base + min(j, m - 1)], p, P, e_, r_, sgen,
                                                   sfgen, s_held, j)
                 _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
+                if late:
+                    x, P, status = cycle.late_start(Sn.start, P_prior, r_, xl_, Pl_, r_ring, j)
                 _set3(x_, j, x)
                 _set6(P_, j, P)
                 status_[j] = status | repaired
@@ -361,7 +379,9 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                         law_h[base + j, k] = law_s[j]
             if use_odometry:
                 _odometry_steps(lanes, Sn, k, v_, w_, states, ring, ogen, uo_v, uo_w)
-            if sensor_kind != THESIS_SENSOR:
+            if sensor_kind != THESIS_SENSOR and late:
+                _late_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_, xl_, Pl_, u_ring, r_ring)
+            elif sensor_kind != THESIS_SENSOR:
                 _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extra_, fv, fw, r_, stopped_, x_before, P_before, exact_)
             elif filter_kind == UKF:  # the filter's half, a loop over lanes for each filter
                 _filter_steps(UKF, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
@@ -516,8 +536,9 @@ def sensor_loop(sc):
     od = _slots(sc.odometry.params(sc.dt, sc.robot.wheel_radius, sc.robot.track_width), odometry.SIZE)
     if s.is_thesis:
         empty = np.zeros(1)
-        return (SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od, empty),
+        return (SensorLoop(_slots((), sensors.SIZE), np.zeros((0, 2)), np.zeros(1, dtype=np.bool_), empty, (0.0, 0.0, 0.0), od, empty, 0),
                 THESIS_SENSOR)
     due, coefficient = schedule(s, sc.steps, sc.dt)
     params = sensors.params(s, s.R_matrix(sc.noise.R), sc.disturbance.measurement_dof)
-    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient, sc.start_estimate, od, sc.faults.params(sc.dt)), s.kind.KIND
+    return SensorLoop(_slots(params, sensors.SIZE), sensors.marks(s), due, coefficient, sc.start_estimate, od, sc.faults.params(sc.dt),
+                      s.delay_steps(sc.dt)), s.kind.KIND

@@ -255,6 +255,16 @@ def executable_runs(v, w, state):
 # ---- the filter's half ------------------------------------------------------------------------
 
 
+@jit_inline
+def start_covariance(filter_kind, P0):
+    """P0 (a 6-tuple) as a run's filter starts from it, and REPAIRED or 0: the kernels take a healthy P,
+    so P0 is checked (repaired where it has no Cholesky factor) once, before the first step; without a
+    filter, as it is."""
+    if filter_kind == pose.NO_FILTER:
+        return P0, 0
+    return pose.checked_covariance(P0)
+
+
 @jit_piece
 def estimate(kind, p, x, P, v, w, dt, z):
     """The filter's step after the plant moved with (v, w) over dt and the sensor read z (3.14):
@@ -315,6 +325,53 @@ def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, 
 
 
 @jit_inline
+def late_start(x, P, r, xl_, Pl_, r_ring, j):
+    """Robot j's start when its readings reach the filter ``delay`` steps late (``fuse_late``): the lagged
+    belief is the prior (x, P) and its first sample, in column j of r, waits in the ring; (x, P, MISSING)."""
+    xl_[0, j], xl_[1, j], xl_[2, j] = x
+    Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = P
+    for q in range(r.shape[0]):
+        r_ring[q, j] = r[q, j]
+    return x, P, MISSING
+
+
+@jit_piece
+def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, r, xl_, Pl_, u_ring, r_ring, j):
+    """Robot j's filter step k when a reading reaches the filter d = ``Sn.delay`` >= 1 steps after it was
+    taken, as ``SensorFusion``: the filter's input (v, w) of step k and the sample of step k + 1 (column j
+    of r, where one is due) join the rings; the lagged belief (column j of xl_, Pl_), at the time a - 1,
+    is predicted to a = k + 1 - d and corrected with the sample taken then; the estimate returned is that
+    belief predicted through the inputs of steps a..k (before the first sample arrives, the prior predicted
+    from time 0, MISSING). u_ring (2 (d + 1), robots) holds the inputs and r_ring ((d + 1) m, robots) the
+    samples of the last d + 1 steps, by step modulo d + 1; (x, P, status)."""
+    ring, size = Sn.delay + 1, r.shape[0]
+    a = k + 1 - Sn.delay  # the time the reading arriving now was taken
+    slot = 2 * (k % ring)
+    u_ring[slot, j], u_ring[slot + 1, j] = v, w
+    if Sn.due[k + 1]:
+        for q in range(size):
+            r_ring[((k + 1) % ring) * size + q, j] = r[q, j]
+    x = (xl_[0, j], xl_[1, j], xl_[2, j])
+    P = (Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j])
+    status = MISSING if a < 0 else 0
+    for q in range(a - 1 if a >= 0 else 0, k + 1):  # from a - 1 (the lagged belief's time; -1: the prior, none to predict) to k
+        if q >= 0:
+            u = 2 * (q % ring)
+            x, P, predicted = pose.predict(filter_kind, fp, x, P, u_ring[u, j], u_ring[u + 1, j], dt)
+            status |= predicted
+        if q == a - 1:  # the lagged belief at a: correct it with the sample taken then, and keep it
+            finite = math.isfinite(x[0] + x[1] + x[2] + P[0] + P[1] + P[2] + P[3] + P[4] + P[5])
+            if finite and Sn.due[a]:  # else left as it is (not finite: the robot stops)
+                x, P, fused = fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, x, P, r_ring[(a % ring) * size:(a % ring + 1) * size], j)
+                status |= fused
+            elif finite:
+                status |= MISSING
+            xl_[0, j], xl_[1, j], xl_[2, j] = x
+            Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = P
+    return x, P, status
+
+
+@jit_inline
 def odometry_input(od, k, v, w, states, j, ring, gen):
     """What the filter predicts with at step k when ``filter.input`` is "odometry": robot j's wheel odometry
     (``sensors.odometry``, its parameters od) of the command (v, w) as the plant in column j of ``states``
@@ -334,7 +391,7 @@ def compiled_path(controller, filt, plant=None, reference=None, sensor=None):
     The one predicate for ``simulate``, ``simulate_metrics`` and ``Tracker`` (which passes its
     reference, whose kernel it needs, and no plant). ``sensor`` (a ``SensorConfig``; None: the thesis's)
     must be one the compiled cycle reads, on time (``sensors.compiled``), and the filter's measurement
-    its h (``estimation.models.sensor_models``); a sensor with a delay runs through the object path.
+    its h (``estimation.models.sensor_models``).
     """
     if spec_of(controller) is None or spec_of(filt) is None:
         return False
@@ -343,8 +400,6 @@ def compiled_path(controller, filt, plant=None, reference=None, sensor=None):
         if model is not None and not model.is_unicycle_pose:
             return False
     elif model is None or model.h is not sensor.kind.h or model.m != sensor.kind.SIZE:
-        return False
-    if sensor is not None and sensor.delay > 0:
         return False
     if plant is not None and spec_of(plant) is None:
         return False
