@@ -342,8 +342,8 @@ def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, r, xl_, Pl_, u_ring
     of r, where one is due) join the rings; the lagged belief (column j of xl_, Pl_), at the time a - 1,
     is predicted to a = k + 1 - d and corrected with the sample taken then; the estimate returned is that
     belief predicted through the inputs of steps a..k (before the first sample arrives, the prior predicted
-    from time 0, MISSING). u_ring (2 (d + 1), robots) holds the inputs and r_ring ((d + 1) m, robots) the
-    samples of the last d + 1 steps, by step modulo d + 1; (x, P, status)."""
+    from time 0, MISSING). u_ring (2 (d + 1), robots) holds the inputs and r_ring ((d + 1) x the sample's
+    size, robots) the samples of the last d + 1 steps, by step modulo d + 1; (x, P, status)."""
     ring, size = Sn.delay + 1, r.shape[0]
     a = k + 1 - Sn.delay  # the time the reading arriving now was taken
     slot = 2 * (k % ring)
@@ -390,7 +390,7 @@ def compiled_path(controller, filt, plant=None, reference=None, sensor=None):
 
     The one predicate for ``simulate``, ``simulate_metrics`` and ``Tracker`` (which passes its
     reference, whose kernel it needs, and no plant). ``sensor`` (a ``SensorConfig``; None: the thesis's)
-    must be one the compiled cycle reads, on time (``sensors.compiled``), and the filter's measurement
+    must be one the compiled cycle reads (``sensors.compiled``; late or on time), and the filter's measurement
     its h (``estimation.models.sensor_models``).
     """
     if spec_of(controller) is None or spec_of(filt) is None:
