@@ -151,7 +151,9 @@ def _begin(R, j, L, W, S, P0):
     R.run[j], R.k[j] = run, 0
     words = R.words[j, : R.word_count[j]]
     p, _, x, lam, gens, held = cycle.world_start(W, cycle.variant(W), words, run, R.plant, j)
-    P, repaired = cycle.start_covariance(L.filter_kind, P0)
+    P, repaired = P0, 0
+    if L.filter_kind != pose.NO_FILTER:  # as sim.batch: the kernels take a healthy P
+        P, repaired = pose.checked_covariance(P0)
     status = USED
     if S.kind != kinds.THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
         prior = P
@@ -200,7 +202,8 @@ def _estimate(R, j, L, S, k, x, P, v, w, z):
         R.sensor_gens[j, 0], R.sensor_gens[j, 1], R.sensor_gens[j, 2], R.sensor_gens[j, 3] = g
         faults.put_fault_gens(R.fault_gens, j, fg)
     if Sn.delay > 0:
-        return cycle.fuse_late(L.filter_kind, S.kind, Sn, L.filter, dt, k, v, w, R.readings, R.lagged_x, R.lagged_P, R.input_ring, R.reading_ring, j)
+        return cycle.fuse_late(L.filter_kind, S.kind, Sn, L.filter, dt, k, v, w, x, P, R.readings, R.lagged_x, R.lagged_P, R.input_ring,
+                               R.reading_ring, j)
     x, P, status = pose.predict(L.filter_kind, L.filter, x, P, v, w, dt)
     if not Sn.due[k + 1]:
         return x, P, status | MISSING

@@ -210,7 +210,8 @@ def _late_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extr
     """The filter's half of step k for every lane when a reading reaches the filter ``Sn.delay`` steps after
     it is taken (``cycle.fuse_late``), lane by lane."""
     for j in range(lanes):
-        x, P, status = cycle.fuse_late(filter_kind, sensor_kind, Sn, L.filter, L.dt, k, v_[j], w_[j], r_, xl_, Pl_, u_ring, r_ring, j)
+        x, P, status = cycle.fuse_late(filter_kind, sensor_kind, Sn, L.filter, L.dt, k, v_[j], w_[j], _get3(x_, j), _get6(P_, j), r_, xl_, Pl_,
+                                       u_ring, r_ring, j)
         _set3(x_, j, x)
         _set6(P_, j, P)
         extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
@@ -288,7 +289,10 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             _set3(held_, j, held)
             cycle.put_gens(gens, j, g)
             keys[0, j], keys[1, j] = g[0][0], g[0][1]
-            P, repaired = cycle.start_covariance(filter_kind, P0)
+            P, repaired = P0, 0
+            if filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once (written out: a
+                # comparison of this kernel's constant, which numba prunes, so a run without a filter compiles no repair)
+                P, repaired = pose.checked_covariance(P0)
             _set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample

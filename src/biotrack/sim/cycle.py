@@ -255,16 +255,6 @@ def executable_runs(v, w, state):
 # ---- the filter's half ------------------------------------------------------------------------
 
 
-@jit_inline
-def start_covariance(filter_kind, P0):
-    """P0 (a 6-tuple) as a run's filter starts from it, and REPAIRED or 0: the kernels take a healthy P,
-    so P0 is checked (repaired where it has no Cholesky factor) once, before the first step; without a
-    filter, as it is."""
-    if filter_kind == pose.NO_FILTER:
-        return P0, 0
-    return pose.checked_covariance(P0)
-
-
 @jit_piece
 def estimate(kind, p, x, P, v, w, dt, z):
     """The filter's step after the plant moved with (v, w) over dt and the sensor read z (3.14):
@@ -336,14 +326,15 @@ def late_start(x, P, r, xl_, Pl_, r_ring, j):
 
 
 @jit_piece
-def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, r, xl_, Pl_, u_ring, r_ring, j):
+def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, x, P, r, xl_, Pl_, u_ring, r_ring, j):
     """Robot j's filter step k when a reading reaches the filter d = ``Sn.delay`` >= 1 steps after it was
-    taken, as ``SensorFusion``: the filter's input (v, w) of step k and the sample of step k + 1 (column j
-    of r, where one is due) join the rings; the lagged belief (column j of xl_, Pl_), at the time a - 1,
-    is predicted to a = k + 1 - d and corrected with the sample taken then; the estimate returned is that
-    belief predicted through the inputs of steps a..k (before the first sample arrives, the prior predicted
-    from time 0, MISSING). u_ring (2 (d + 1), robots) holds the inputs and r_ring ((d + 1) x the sample's
-    size, robots) the samples of the last d + 1 steps, by step modulo d + 1; (x, P, status)."""
+    taken, as ``SensorFusion``, from its estimate (x, P) of step k: the filter's input (v, w) of step k
+    and the sample of step k + 1 (column j of r, where one is due) join the rings; the lagged belief
+    (column j of xl_, Pl_) moves on to a = k + 1 - d. Where the sample taken at a holds a reading, the
+    lagged belief is corrected with it and the estimate is that belief predicted through the inputs of
+    steps a..k; else the estimate is (x, P) predicted with (v, w), the same predictions in the same order
+    (MISSING). u_ring (2 (d + 1), robots) holds the inputs and r_ring ((d + 1) x the sample's size,
+    robots) the samples of the last d + 1 steps, by step modulo d + 1; (x, P, status)."""
     ring, size = Sn.delay + 1, r.shape[0]
     a = k + 1 - Sn.delay  # the time the reading arriving now was taken
     slot = 2 * (k % ring)
@@ -351,23 +342,30 @@ def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, r, xl_, Pl_, u_ring
     if Sn.due[k + 1]:
         for q in range(size):
             r_ring[((k + 1) % ring) * size + q, j] = r[q, j]
-    x = (xl_[0, j], xl_[1, j], xl_[2, j])
-    P = (Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j])
-    status = MISSING if a < 0 else 0
-    for q in range(a - 1 if a >= 0 else 0, k + 1):  # from a - 1 (the lagged belief's time; -1: the prior, none to predict) to k
-        if q >= 0:
-            u = 2 * (q % ring)
-            x, P, predicted = pose.predict(filter_kind, fp, x, P, u_ring[u, j], u_ring[u + 1, j], dt)
-            status |= predicted
-        if q == a - 1:  # the lagged belief at a: correct it with the sample taken then, and keep it
-            finite = math.isfinite(x[0] + x[1] + x[2] + P[0] + P[1] + P[2] + P[3] + P[4] + P[5])
-            if finite and Sn.due[a]:  # else left as it is (not finite: the robot stops)
-                x, P, fused = fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, x, P, r_ring[(a % ring) * size:(a % ring + 1) * size], j)
-                status |= fused
-            elif finite:
-                status |= MISSING
-            xl_[0, j], xl_[1, j], xl_[2, j] = x
-            Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = P
+    rows = (a % ring) * size if a >= 0 else 0
+    arrives = False
+    if a >= 0 and Sn.due[a]:
+        for q in range(size):
+            arrives |= math.isfinite(r_ring[rows + q, j])
+    status = 0 if arrives else MISSING
+    xl = (xl_[0, j], xl_[1, j], xl_[2, j])
+    Pl = (Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j])
+    if a > 0:  # the lagged belief at a
+        u = 2 * ((a - 1) % ring)
+        xl, Pl, predicted = pose.predict(filter_kind, fp, xl, Pl, u_ring[u, j], u_ring[u + 1, j], dt)
+        status |= predicted
+    first = k
+    if arrives:
+        if math.isfinite(xl[0] + xl[1] + xl[2] + Pl[0] + Pl[1] + Pl[2] + Pl[3] + Pl[4] + Pl[5]):  # else left as it is: the robot stops
+            xl, Pl, fused = fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, xl, Pl, r_ring[rows:rows + size], j)
+            status |= fused
+        x, P, first = xl, Pl, a
+    xl_[0, j], xl_[1, j], xl_[2, j] = xl
+    Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = Pl
+    for q in range(first, k + 1):
+        u = 2 * (q % ring)
+        x, P, predicted = pose.predict(filter_kind, fp, x, P, u_ring[u, j], u_ring[u + 1, j], dt)
+        status |= predicted
     return x, P, status
 
 
@@ -449,11 +447,12 @@ class SensorFusion:
     """The filter's half at the object level for a sensor with its own timing (``biotrack.sensors``).
 
     A sample's readings are corrected one by one (``sensor_filters``). A reading ``delay`` steps late is
-    fused at the time it was taken: the fusion keeps a lagged belief, at the time of the newest reading
+    fused at the time it was taken: the fusion keeps a lagged belief, at the time of the newest sample
     that has arrived and with every reading up to it fused, and the estimate the controller sees is that
-    belief predicted forward through the commands sent since (exact: the estimate is the one the filter
-    would have had with the readings on time, less those still on their way). With no delay this is
-    predict-then-update, as ``estimate_objects``.
+    belief predicted forward through the filter's inputs since (exact: the estimate is the one the filter
+    would have had with the readings on time, less those still on their way). At a step whose arriving
+    sample holds no reading, that is the last estimate predicted one step on (the same predictions, in
+    the same order). With no delay this is predict-then-update, as ``estimate_objects``.
     """
 
     def __init__(self, filters, delay, dt):
@@ -462,7 +461,7 @@ class SensorFusion:
 
     def start(self, belief, z0):
         """The belief at time 0 from the prior ``belief`` and the first sample z0 (fused if it is on time)."""
-        self.samples[0], self.lagged, self.fused = z0, belief, -1  # ``fused``: the time of ``lagged``'s newest reading
+        self.samples[0], self.lagged, self.current = z0, belief, None
         return self._advance(0)
 
     def step(self, s, u, z):
@@ -476,18 +475,27 @@ class SensorFusion:
 
     def _advance(self, s):
         j = s - self.delay  # the time of the sample that arrives now
-        status = np.full(self.lagged.runs, MISSING, dtype=np.int8)
-        if j >= 0:
+        z = self.samples.pop(j, None)
+        if z is not None and np.isfinite(z).any():  # a reading: the lagged belief to j, corrected, then predicted to s
             lagged = self.lagged if j == 0 else self._predict(self.lagged, j - 1)
-            status = lagged.status if j > 0 else np.zeros_like(status)
+            status = lagged.status if j > 0 else np.zeros(lagged.runs, dtype=np.int8)
             if np.all(np.isfinite(lagged.x)) and np.all(np.isfinite(lagged.P)):  # else left as it is: the caller stops the robot
-                lagged = fuse(self.filters, lagged, self.samples.pop(j))
+                lagged = fuse(self.filters, lagged, z)
             status = status | lagged.status
-            self.lagged, self.fused = lagged, j
-        belief = self.lagged
-        for k in range(max(self.fused, 0), s):
-            belief = self._predict(belief, k)
-            status = status | belief.status
+            self.lagged = belief = lagged
+            for k in range(j, s):
+                belief = self._predict(belief, k)
+                status = status | belief.status
+        else:  # none: the lagged belief and the estimate one step on (the same predictions as above, in the same order)
+            status = np.full(self.lagged.runs, MISSING, dtype=np.int8)
+            if j > 0:
+                self.lagged = self._predict(self.lagged, j - 1)
+                status = status | self.lagged.status
+            belief = self.lagged
+            if self.current is not None and self.delay > 0:
+                belief = self._predict(self.current, s - 1)
+                status = status | belief.status
+        self.current = belief
         return dataclasses.replace(belief, status=status)
 
 
