@@ -8,8 +8,9 @@ late), each the median of repeats after a warm-up call (compile time left out), 
 The thesis's sensor takes the loop's branch-free step (predict and update in SIMD lanes); every other
 sensor the prediction in lanes and, at the steps it reads, each lane's readings one after the other. The
 pose read every step through that second path is timed too, for what the path itself costs. A late
-sensor's filter predicts lane by lane from its lagged belief through the inputs since (10 predictions a
-step at 0.1 s), so its cost grows with the delay. The ratios are against the thesis's sensor. Each cell
+sensor's filter predicts lane by lane: its lagged belief and its estimate one step on each step, and at
+each sample that arrives the lagged belief again through the inputs since (d + 1 predictions, d = 10 at
+0.1 s). The ratios are against the thesis's sensor. Each cell
 runs in a process of its own; ``--baseline SRC`` (the ``src`` folder of another checkout, e.g. ``git
 archive COMMIT src | tar -x -C DIR``) times the thesis's sensor there too, in turn with this checkout's,
 for what the sensors cost the thesis's loop.
