@@ -43,6 +43,16 @@ x = np.array(sc.start, float)
 for k in range(200):
     v, w = tracker.step(k * sc.dt, x + rng.normal(0, 0.01, 3))
     x = x + sc.dt * np.array([v * np.cos(x[2]), v * np.sin(x[2]), w])
+tracker.update(2.0, x, R=np.eye(3) * 1e-4)  # the asynchronous calls: a pose with its R, the odometry, a GPS fix
+tracker.predict(2.01, (0.5, 0.0))
+tracker.update(2.02, x[:2], sensor=biotrack.sensors.SensorConfig(type="position", R=1e-4))
+tracker.command(2.02)
+for name in ("circle-landmarks", "line-position"):  # and the trackers of the other sensors' scenarios
+    sc = biotrack.load_scenario(name)
+    tracker = biotrack.Tracker.from_scenario(sc)
+    for k in range(20):
+        tracker.update(k * sc.dt, np.full((len(sc.sensor.parts()), 2), np.nan))
+        tracker.command(k * sc.dt)
 """
 _GYM = """
 import gymnasium, biotrack.gym

@@ -434,10 +434,17 @@ def update(kind, p, x, P, z):
 
     Components of z that are not finite are left out (PARTIAL; none finite: MISSING, x and P as they
     were). With no filter the estimate is the measurement itself where it is finite."""
+    return update_with(kind, p, x, P, z, _six(p, R6))
+
+
+@jit_piece
+def update_with(kind, p, x, P, z, R):
+    """``update`` with the measured pose's own covariance R (its upper triangle) in place of the filter's
+    (a localizer's pose with its covariance); no filter takes the measurement itself, as there."""
     if kind == UKF:
-        return pose_ukf_update(x, P, z, _six(p, R6), _seven(p, WM), _seven(p, WC), p[SCALE], _gates(p))
+        return pose_ukf_update(x, P, z, R, _seven(p, WM), _seven(p, WC), p[SCALE], _gates(p))
     if kind == EKF:
-        return pose_kalman_update(x, P, z, _six(p, R6), _gates(p))
+        return pose_kalman_update(x, P, z, R, _gates(p))
     # the last of KINDS, NO_FILTER (no other kind gets here: ``sim.kinds.check_kinds``): the measurement where it is finite
     m, count = _finite(z)
     x = (vmath.select(m[0], z[0], x[0]), vmath.select(m[1], z[1], x[1]), vmath.select(m[2], z[2], x[2]))

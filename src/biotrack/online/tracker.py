@@ -13,8 +13,10 @@ fix), take the asynchronous form instead: ``update(t, z, sensor=...)`` predicts 
 input and corrects with z, ``predict(t, u)`` advances the estimate with an input of one's own (the
 wheel odometry; once one is given, the input the tracker predicts with until the next), ``command(t)``
 gives the command from the estimate at t; ``step(t, z)`` is
-``update(t, z)`` then ``command(t)``. They run through the objects (a compiled tracker hands its state
-over to them at the first such call).
+``update(t, z)`` then ``command(t)``. For compiled components each is one kernel call on the same state
+array (``online.predict``, ``update``, ``command``), for the pose, position and landmark sensors alike; a
+reading the kernels do not take (a pose with its R given to a filter of another measurement) hands the
+state over to the objects.
 
 The gate that refuses a wild reading must not refuse a robot that really went elsewhere (pushed,
 slipping, stalled): the ``reacquire_after``-th whole pose in a row that it refuses starts the filter
@@ -34,11 +36,13 @@ from ..checks import check_covariance, check_time_step
 from ..control.base import Controller
 from ..control.limits import CommandLimits
 from ..estimation import NoFilter
+from ..estimation import _pose_kernels as pose_kernels
 from ..estimation.base import Filter
 from ..estimation.health import PARTIAL, REJECTED, REPAIRED, USED, StepStatus, check_bad_covariance
 from ..references import SPEED_MESSAGE, Reference
 from ..scenario import Scenario, load_scenario
 from ..sensors import SensorConfig
+from ..sensors import compiled as sensors
 from ..sim import cycle
 from . import compiled as online
 
@@ -138,6 +142,11 @@ def _over(filt, steps):
     return dataclasses.replace(filt, Q=filt.Q * steps)
 
 
+def _reading_R(R):
+    """A two-component reading's covariance as ``online.update`` takes it: (r00, r01, r11, 0, 0, 0)."""
+    return np.array([R[0, 0], R[0, 1], R[1, 1], 0.0, 0.0, 0.0])
+
+
 class Tracker:
     """Filter and controller for one robot; ``estimate`` and ``covariance`` hold the filter's state.
 
@@ -170,7 +179,7 @@ class Tracker:
             raise ValueError(f"start must be a finite pose (x, y, theta), got {start!r}")
         if self._start is None and not self._sensor.reads_pose:
             raise ValueError(f"the {self._sensor.type} sensor reads no pose to start the filter from: give the start pose (start=)")
-        self._sensor_filters = {}
+        self._readings = {}  # per sensor given to ``update``: ``_reading``
         self._dt = check_time_step(dt)
         self._reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._seed = int(seed)
@@ -184,9 +193,11 @@ class Tracker:
         if P0 is None and not self._sensor.reads_pose:
             raise ValueError(f"P0 is required with the {self._sensor.type} sensor: the covariance of the start pose")
         self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
-        self._compiled = self._sensor.reads_pose and cycle.compiled_path(controller, self._filter, reference=reference)
+        self._reads_pose = self._sensor.reads_pose
+        self._compiled = cycle.compiled_path(controller, self._filter, reference=reference, sensor=self._sensor)
         if self._compiled:
-            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits, self._reacquire_after)
+            self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits, self._reacquire_after,
+                                               self._start)
         self.reset()
 
     @classmethod
@@ -207,12 +218,18 @@ class Tracker:
     controller = property(lambda self: self._controller, doc="The tracking controller.")
     filter = property(lambda self: self._filter, doc="The filter (``NoFilter``: the controller sees z).")
     limits = property(lambda self: self._limits, doc="The ``CommandLimits`` the commands are held to.")
+    sensor = property(lambda self: self._sensor, doc="The ``SensorConfig`` whose readings ``update`` takes by default.")
+    start = property(lambda self: None if self._start is None else self._start.copy(),
+                     doc="The pose the first asynchronous call starts the filter at (None: the first whole pose read).")
     reacquire_after = property(lambda self: self._reacquire_after,
                                doc="The poses the gate may refuse in a row before the filter starts afresh (None: never).")
 
     @property
     def compiled(self):
-        """True when ``step`` is one call of the compiled cycle (``cycle.compiled_path`` holds for the components)."""
+        """True when ``step``, ``predict``, ``update`` and ``command`` are each one call of a compiled kernel
+        (``cycle.compiled_path`` holds for the components and the sensor; an ``update`` the kernels do not
+        take, a pose with its R given to a filter of another measurement, hands the state over to the
+        objects for good)."""
         return self._compiled
 
     def reset(self):
@@ -294,8 +311,8 @@ class Tracker:
         (or a later one) restarts the filter from z instead (``reacquired``). t must increase from one
         step to the next.
         """
-        if not self._compiled:
-            if not self._sensor.reads_pose:
+        if not (self._compiled and self._reads_pose):
+            if not self._reads_pose:
                 raise ValueError(f"step(t, z) takes a pose; this tracker's {self._sensor.type} sensor reads none: "
                                  "update(t, z) its readings, command(t) the command")
             with self._lock:  # one step at a time: threads sharing the tracker take turns
@@ -346,6 +363,8 @@ class Tracker:
             _pose(z)
         if code == online.TIME_NOT_INCREASING:
             raise ValueError(f"t must increase from one step to the next (dt = {float(t) - float(self._s[online.TIME])!r} s)")
+        if code == online.TIME_GONE_BACK:
+            raise ValueError(f"t must not go back: {t!r} s after {float(self._s[online.TIME])!r} s")
         if code == online.STEP_NOT_FINITE:
             check_time_step(float(t) - float(self._s[online.TIME]))
         if code == online.PATH_AT_REST:
@@ -414,8 +433,12 @@ class Tracker:
             P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
             self._belief = self._filter.start(s[None, online.X : online.X + 3], P[None], seed=self.seed, runs=[0])
         if s[online.TIMED]:
-            self._t, self._t_command = float(s[online.TIME]), float(s[online.TIME])
+            self._t = float(s[online.TIME])
             self._u = s[None, online.COMMAND : online.COMMAND + 2].copy()
+        if s[online.COMMANDED]:
+            self._t_command = float(s[online.T_COMMAND])
+        if s[online.INPUT_GIVEN]:
+            self._input = s[None, online.INPUT : online.INPUT + 2].copy()
         if self._controller.state_size:
             self._state = np.array([[s[online.LAW_STATE]]])
         self._status = None if s[online.STATUS] < 0 else StepStatus(int(s[online.STATUS]))
@@ -447,13 +470,19 @@ class Tracker:
         (the wheel odometry, say; default: the last input given, or, before one is, the last command sent).
         The input given is the one ``update`` and ``command`` then predict with until the next: the last
         known motion of the robot, rather than a command it may not have followed. Returns the estimate."""
+        if u is not None:
+            u = np.asarray(u, dtype=float).reshape(-1)
+            if u.shape != (2,) or not np.all(np.isfinite(u)):
+                raise ValueError(f"u must be an input (v, w) of two finite numbers, got {u!r}")
+            u = u[None]
         with self._lock:
-            self._to_objects()
-            if u is not None:
-                u = np.asarray(u, dtype=float).reshape(-1)
-                if u.shape != (2,) or not np.all(np.isfinite(u)):
-                    raise ValueError(f"u must be an input (v, w) of two finite numbers, got {u!r}")
-                u = u[None]
+            if self._compiled:
+                t = _time(t)
+                given = u is not None
+                code = online.predict(self._s, self._constants, t, u[0, 0] if given else 0.0, u[0, 1] if given else 0.0, given)
+                if code:
+                    self._finish(code, t, None, 0.0, 0.0)
+                return self.estimate
             self._advance(t, u)
             if u is not None:
                 self._input = u
@@ -473,40 +502,82 @@ class Tracker:
         if R is not None:
             R = check_covariance("R", R, sensor.kind.SIZE)
         with self._lock:
-            self._to_objects()
-            shape = (len(sensor.parts()), sensor.kind.SIZE)
+            filters, way = self._reading(sensor)
+            if filters is None and R is None:
+                raise ValueError(f"a pose reading needs its covariance R (update(t, z, R=...)): this tracker's filter measures "
+                                 f"something else ({self._filter.model.m} components, the {self._sensor.type} sensor's)")
+            shape = (len(way[1]) if way else len(sensor.parts()), sensor.kind.SIZE)  # the kernel's landmarks: a row a part
             try:
                 z = np.array(z, dtype=float).reshape(shape)
             except (TypeError, ValueError):
                 raise ValueError(f"z must be a reading of the {sensor.type} sensor, {shape[0]} x {shape[1]} numbers, got {z!r}") from None
-            self._advance(t)
-            if self._belief is None:
-                if not (sensor.reads_pose and np.all(np.isfinite(z))):  # nothing to start from yet
-                    self._status = StepStatus.MISSING
-                    return self._status
-                self._belief = self._filter.start(z, self._P0[None], seed=self.seed, runs=[0])
-                self._status = StepStatus.USED
-                return self._status
-            own_R = R is not None and dataclasses.is_dataclass(self._filter) and hasattr(self._filter, "R")  # NoFilter has none to replace
-            filters = cycle.sensor_filters(self._filter, sensor, R) if own_R else self._filters_of(sensor)
-            belief = cycle.fuse(filters, self._belief, z[None])
-            self._belief, self._status = belief, StepStatus(int(belief.status[0]))
-            return self._status
+            if way and self._compiled:
+                return self._update_compiled(_time(t), z, way, R)
+            self._to_objects()
+            before = self._belief, self._t
+            try:
+                return self._update_objects(t, z, sensor, R, filters)
+            except Exception:  # a correction that raises (a covariance to repair, ``on_bad_covariance = "raise"``) changes nothing
+                self._belief, self._t = before
+                raise
 
-    def _filters_of(self, sensor):
-        """The tracker's filter on each part of the sensor's sample (``cycle.sensor_filters``), made once per sensor."""
+    def _update_objects(self, t, z, sensor, R, filters):
+        """``update`` through the objects (``filters``: ``_reading``'s)."""
+        self._advance(t)
+        if self._belief is None:
+            if not (sensor.reads_pose and np.all(np.isfinite(z))):  # nothing to start from yet
+                self._status = StepStatus.MISSING
+                return self._status
+            self._belief = self._filter.start(z, self._P0[None], seed=self.seed, runs=[0])
+            self._status = StepStatus.USED
+            return self._status
+        own_R = R is not None and dataclasses.is_dataclass(self._filter) and hasattr(self._filter, "R")  # NoFilter has none to replace
+        if own_R:
+            filters = cycle.sensor_filters(self._filter, sensor, R)
+        belief = cycle.fuse(filters, self._belief, z[None])
+        self._belief, self._status = belief, StepStatus(int(belief.status[0]))
+        return self._status
+
+    def _reading(self, sensor):
+        """(filters, way) for the sensor's readings, made once per sensor: the tracker's filter on each part of
+        its sample (``cycle.sensor_filters``: the objects'; None for a pose read by a filter of another
+        measurement, which needs the reading's R), and (kind, landmarks (parts, 2), R of one reading (6,))
+        for ``online.update``, None where the objects fuse them. A ValueError where the filter cannot read
+        the sensor (a landmark or position sensor with no filter)."""
         key = id(sensor)
-        if key not in self._sensor_filters:
-            R = None if sensor.type == "pose" else sensor.R_matrix(None)
-            self._sensor_filters[key] = (sensor, cycle.sensor_filters(self._filter, sensor, R))
-        return self._sensor_filters[key][1]
+        if key not in self._readings:
+            model = getattr(self._filter, "model", None)
+            reads_pose = model is None or model.is_unicycle_pose
+            own = None if sensor.type == "pose" else sensor.R_matrix(None)
+            filters = cycle.sensor_filters(self._filter, sensor, own) if sensor.type != "pose" or reads_pose else None
+            way = None
+            if self._compiled and sensor.type != "pose":
+                way = (sensor.kind.KIND, sensors.marks(sensor) if sensor.type == "landmarks" else np.zeros((1, 2)), _reading_R(own))
+            elif self._compiled and reads_pose:
+                R = getattr(self._filter, "R", None)  # none: no filter, which takes the pose itself
+                way = (sensors.POSE, np.zeros((1, 2)), np.array(pose_kernels.sym6(R) if R is not None else np.zeros(6)))
+            self._readings[key] = (sensor, filters, way)
+        return self._readings[key][1:]
+
+    def _update_compiled(self, t, z, way, R):
+        kind, marks, own = way
+        R = own if R is None else (np.array(pose_kernels.sym6(R)) if kind == sensors.POSE else _reading_R(R))
+        code = online.update(self._s, self._constants, t, kind, z.reshape(-1), marks, R)
+        if code:
+            self._finish(code, t, None, 0.0, 0.0)
+        return StepStatus(int(self._s[online.STATUS]))
 
     def command(self, t: float) -> "tuple[float, float]":
         """The command (v, w) at time t (s) from the estimate predicted to t, held to the limits against
         the last command over the time since it; (0, 0) until the filter has started, and a stop, as in
         ``step``, should the estimate or the command not be finite or be absurd."""
         with self._lock:
-            self._to_objects()
+            if self._compiled:
+                t = _time(t)
+                v, w, code = online.command(self._s, self._constants, t)
+                if code:
+                    self._finish(code, t, None, v, w)
+                return v, w
             t = self._advance(t)
             if self._belief is None:
                 return 0.0, 0.0
