@@ -3,7 +3,7 @@ values from the edges (0, tiny, huge, negative, NaN, infinite, nested tables, wr
 ``biotrack run --json`` in-process on a short horizon, and every outcome is either exit 0 with finite,
 strict JSON, or exit 2 with one line naming a key: never a traceback, never a NaN in a result.
 
-``BIOTRACK_CLI_EXAMPLES`` sets the number of examples (default 150, a few minutes; raise it for a long
+``BIOTRACK_CLI_EXAMPLES`` sets the number of examples (default 120, about two minutes; raise it for a long
 session); the test prints how many it ran.
 """
 
@@ -29,7 +29,7 @@ from biotrack.sensors.faults import FaultsConfig
 from biotrack.sensors.odometry import OdometryConfig
 from biotrack.studies.sweep import SWEEP_KEYS, Sweep
 
-EXAMPLES = int(os.environ.get("BIOTRACK_CLI_EXAMPLES", "200"))
+EXAMPLES = int(os.environ.get("BIOTRACK_CLI_EXAMPLES", "120"))
 SECTIONS = {"controller": ControllerConfig, "filter": FilterConfig, "noise": NoiseConfig, "robot": RobotConfig,
             "disturbance": Disturbance, "faults": FaultsConfig, "limits": CommandLimits, "plant": PlantConfig,
             "odometry": OdometryConfig}

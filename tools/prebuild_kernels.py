@@ -1,9 +1,10 @@
 """Build the kernels shipped with the package, ``src/biotrack/_prebuilt/`` (see ``biotrack._jit.PREBUILT``).
 
 A fresh install's first run would otherwise spend a minute of CPU compiling. This compiles, for each
-x86-64 level, every kernel that the first things a user runs need (``WORKLOADS``: the README's first run,
-``reproduce``, the Tracker, the Gym environment, a replay of a real log through every filter) and packs each level's kernel
-cache as an archive, with a manifest naming the sources (their digest), numba, Python and platform.
+x86-64 level, every kernel that the first things a user runs need (``WORKLOADS``: the README's first run
+and its first runs of the landmark and position sensors, ``reproduce``, the Tracker, the Gym environment,
+a replay of a real log through every filter) and packs each level's kernel cache as an archive, with a
+manifest naming the sources (their digest), numba, Python and platform.
 
 The workloads run once, for the highest level this CPU has, each kernel that Python asks to compile being
 recorded (``BIOTRACK_RECORD_COMPILES``); every other level is then compiled from that record without
@@ -63,6 +64,8 @@ for _ in range(20):
 """
 WORKLOADS = {
     "run line-noise": ["-m", "biotrack", "run", "line-noise"],
+    "run circle-landmarks": ["-m", "biotrack", "run", "circle-landmarks", "--runs", "2"],  # the other sensors' first runs (README)
+    "run line-position": ["-m", "biotrack", "run", "line-position", "--runs", "2"],
     "reproduce": ["-m", "biotrack", "reproduce", "--out", "{tmp}/report"],
     "tracker": ["-c", _TRACKER],
     "gym": ["-c", _GYM],

@@ -124,7 +124,7 @@ def test_the_compiled_predict_update_and_command_give_the_objects_numbers(name, 
     for the pose, position and landmark sensors: the same answers, statuses, warnings, errors and states as the
     objects, on schedules of readings at their own times."""
     sc = biotrack.load_scenario(name, {"filter.type": filt, "limits.dv_max": 2.0, "limits.dw_max": 8.0})
-    r = biotrack.simulate(sc, runs=[0])
+    r = biotrack.simulate(name, runs=[0])  # the readings (of the scenario's own loop: no variant of the loop to compile)
     compiled = biotrack.Tracker.from_scenario(sc)
     objects = _objects_twin(compiled)
     rng = np.random.default_rng(7)

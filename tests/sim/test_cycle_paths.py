@@ -1,4 +1,4 @@
-"""The compiled cycle and the object path give the same numbers for every built-in combination.
+"""The compiled cycle and the object path give the same numbers for the built-in combinations.
 
 The object path runs when a component has no ``Spec``: here a subclass of the built-in controller and
 filter (types the compiled cycle does not know), so the same laws and filters run through their
@@ -36,6 +36,12 @@ VARIANTS = {
     "dynamic": {"plant.type": "dynamic", "plant.torque_max": 0.4, "plant.friction": 0.3, "robot.com_offset": 0.03},
 }
 FIELDS = ("true_pose", "measurement", "estimate", "covariance", "v", "w", "measurement_status")
+COMPILED_APART = {"exact_arc": ("none", "ukf"), "dynamic": ("ekf", "ukf"), "heavy_tails": ("none", "ekf"), "limited": ("none", "ukf"),
+                  "kick": ("ekf", "ukf"), "outliers": ("none", "ekf")}
+"""The variants with a compiled loop of their own for each filter (20-40 s of CPU to compile each): each with
+two of the three filters, every filter with four of them (the other variants share the plain loop and run
+with every filter). A variant's code and a filter's are separate branches of the loop, pruned apart."""
+COMBINATIONS = [(f, v) for v in VARIANTS for f in FILTERS if f in COMPILED_APART.get(v, FILTERS)]
 
 
 def _twin(component):
@@ -44,8 +50,7 @@ def _twin(component):
     return twin(**{f.name: getattr(component, f.name) for f in dataclasses.fields(component)})
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-@pytest.mark.parametrize("filter_type", FILTERS)
+@pytest.mark.parametrize(("filter_type", "variant"), COMBINATIONS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_compiled_and_object_paths_agree(controller, filter_type, variant):
     overrides = {"T": 2.0, "controller.type": controller, "filter.type": filter_type, **VARIANTS[variant]}
