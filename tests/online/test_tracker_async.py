@@ -142,6 +142,8 @@ def test_the_compiled_predict_update_and_command_give_the_objects_numbers(name, 
         errors += isinstance(got, tuple) and isinstance(got[0], type)
     assert errors == 3
     assert compiled.compiled
+
+
 def test_several_sensors_on_one_tracker_and_a_prediction_from_odometry():
     gps = SensorConfig(type="position", R=1e-4)
     tracker = biotrack.Tracker.from_scenario("circle-landmarks", gate_probability=None)
