@@ -181,7 +181,9 @@ def _drive(world, flag, lockstep):
     truth = world.peer.listen(Odometry, "/biotrack_sim/ground_truth")
     sim = world.start("sim", "circle-1", *(["--lockstep"] if lockstep else []), "--ros-args", "-p", flag)
     world.wait_for(lambda: truth.subscription.get_publisher_count() > 0, "the simulated robot")  # then we hear its run whole
-    world.start("track", "circle-1", "--ros-args", "-p", flag)  # the run starts when the tracker is up
+    # the run starts when the tracker is up; a loaded machine may hold the robot's process past the watchdog's
+    # 0.5 s (then the tracker starts afresh, as it should): the watchdog is test_the_tracker_stops_the_robot_...'s
+    world.start("track", "circle-1", "--ros-args", "-p", flag, "-p", "odom_timeout:=10.0")
     world.wait_for(lambda: sim.poll() is not None, "the end of the simulated run")
     assert sim.returncode == 0, world.logs()
     world.wait_for(lambda: truth and _stamp(truth[-1][1]) - _stamp(truth[0][1]) >= 1000 * 10_000_000, "the last ground truth", 2.0)
