@@ -2,8 +2,8 @@
 run: the median microseconds of ``update(t, z)`` (predict to t, then correct with the sample: 5 landmarks,
 those in sight, or a position, or a pose) at the sensor's rate and of ``command(t)`` at every step, fed a
 simulated run's readings at their own times, for a tracker of the built-in components
-(each call one kernel call) and its twin through the objects (the same components, its controller a
-subclass the kernels do not know: the path every call took before the kernels).
+(each call one kernel call) and its twin through the objects (the same components, ``compiled=False``:
+the path every call took before the kernels).
 
     python benchmarks/tracker.py [--steps 4000] [--blocks 200]
 
@@ -14,7 +14,6 @@ machine's pauses land in a few blocks). Each command comes half a step after its
 """
 
 import argparse
-import dataclasses
 import os
 import platform
 import statistics
@@ -32,11 +31,9 @@ CASES = {
 
 
 def _objects_twin(tracker):
-    """The same tracker through the component objects (its controller's type unknown to the kernels)."""
-    ctrl = tracker.controller
-    twin = type("Twin" + type(ctrl).__name__, (type(ctrl),), {})(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl)})
-    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed, None,
-                             tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start)
+    """The same tracker through the component objects (``compiled=False``)."""
+    other = biotrack.Tracker(tracker.reference, tracker.controller, tracker.filter, tracker.covariance, tracker.dt, tracker.limits,
+                             tracker.seed, None, tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start, compiled=False)
     assert tracker.compiled and not other.compiled
     return other
 

@@ -57,11 +57,9 @@ GPS = SensorConfig(type="position", R=[4e-4, 9e-4])
 
 
 def _objects_twin(tracker):
-    """The same tracker through the component objects (its controller's type unknown to ``online``)."""
-    ctrl = tracker.controller
-    twin = type("Twin" + type(ctrl).__name__, (type(ctrl),), {})(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl)})
-    other = biotrack.Tracker(tracker.reference, twin, tracker.filter, tracker.covariance, tracker.dt, tracker.limits, tracker.seed, None,
-                             tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start)
+    """The same tracker through the component objects (``compiled=False``)."""
+    other = biotrack.Tracker(tracker.reference, tracker.controller, tracker.filter, tracker.covariance, tracker.dt, tracker.limits,
+                             tracker.seed, None, tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start, compiled=False)
     assert tracker.compiled and not other.compiled
     return other
 
@@ -99,7 +97,8 @@ def _call(tracker, call):
 
 def _schedule(sc, r, steps, rng, extra_sensor=None, R=None):
     """The readings of a simulated run at their own times, with odometry predictions, commands at other times
-    and sometimes none, a reading missed now and then, another sensor's fixes, a reading with its own R."""
+    and sometimes none, a reading missed now and then (or one of its components), another sensor's fixes, a
+    reading with its own R."""
     z = r.readings[0] if r.readings is not None else r.measurement[0]
     calls = []
     for k in range(steps):
@@ -109,6 +108,9 @@ def _schedule(sc, r, steps, rng, extra_sensor=None, R=None):
         reading = z[k].copy()
         if rng.random() < 0.1:
             reading[...] = np.nan
+        elif rng.random() < 0.1:  # one component of one part missing: a range without its bearing, an x without its y
+            parts = reading.reshape(-1, reading.shape[-1])  # a view: (1, 3) for a pose
+            parts[rng.integers(len(parts)), rng.integers(parts.shape[1])] = np.nan
         calls.append(("update", t, reading, None, R if R is not None and rng.random() < 0.2 else None))
         if extra_sensor is not None and k % 5 == 2:
             calls.append(("update", t, r.true_pose[0, k, :2] + rng.normal(0, 0.02, 2), extra_sensor, None))
@@ -176,7 +178,6 @@ def test_the_asynchronous_calls_refuse_what_they_cannot_take_naming_it():
 
 def test_update_with_the_readings_own_R_is_the_filter_with_that_R():
     """``update(t, z, R=...)`` (a localizer's pose with its covariance) fuses as a tracker whose filter has R."""
-    import dataclasses
 
     sc = biotrack.load_scenario("circle-noise")
     R = np.array([[4e-4, 1e-4, 0.0], [1e-4, 9e-4, 0.0], [0.0, 0.0, 2.5e-3]])

@@ -284,6 +284,9 @@ def test_every_built_in_path_runs_compiled_and_as_the_objects(reference, filt):
 def test_other_components_go_through_the_objects():
     sc = biotrack.load_scenario("circle-noise")
     assert biotrack.Tracker.from_scenario(sc).compiled
+    assert not biotrack.Tracker.from_scenario(sc, compiled=False).compiled  # asked for
+    with pytest.raises(TypeError, match="compiled must be True .* or False"):
+        biotrack.Tracker.from_scenario(sc, compiled="no")
     for overrides in ({"filter.type": "particle", "filter.particles": 16}, {"filter.type": "srukf"}, {"controller.type": "mpc"}):
         assert not biotrack.Tracker.from_scenario(biotrack.load_scenario("circle-noise", overrides)).compiled
     circle = Circle()

@@ -597,6 +597,21 @@ def _correct2(x, P, y, S, C, gate):
     return x_new, P_new, USED | repaired
 
 
+@jit_inline
+def _correct1(x, P, y, s, C, gate):
+    """``_correct2`` for one component of a two-component reading (the other not finite): its residual y,
+    its variance s in S and its column C = (c0, c1, c2) of Pxz, K = C / s; refused (REJECTED) when
+    y^2 / s is above ``gate``; (x, P, status), PARTIAL (the finite components alone: ``health``), P checked."""
+    if not y * y / s <= gate:
+        return x, P, REJECTED
+    c0, c1, c2 = C
+    k0, k1, k2 = c0 / s, c1 / s, c2 / s
+    x_new = (x[0] + k0 * y, x[1] + k1 * y, wrap_scalar(x[2] + k2 * y))
+    p00, p01, p02, p11, p12, p22 = P
+    P_new, repaired = checked_covariance((p00 - k0 * c0, p01 - k0 * c1, p02 - k0 * c2, p11 - k1 * c1, p12 - k1 * c2, p22 - k2 * c2))
+    return x_new, P_new, PARTIAL | repaired
+
+
 @jit_piece
 def update_reading(kind, sensor_kind, p, x, P, z, mark):
     """The correction of a filter of this ``kind`` (UKF or EKF) and parameters p with one reading z (a
@@ -608,14 +623,20 @@ def update_reading(kind, sensor_kind, p, x, P, z, mark):
 @jit_piece
 def update_reading_with(kind, sensor_kind, p, x, P, z, mark, R):
     """``update_reading`` with the reading's own covariance R = (r00, r01, r11) in place of the filter's
-    (a sensor whose spread depends on the reading, as a camera's grows with range)."""
-    if not ((abs(z[0]) < math.inf) & (abs(z[1]) < math.inf)):
+    (a sensor whose spread depends on the reading, as a camera's grows with range). A reading with one
+    component not finite (a range without its bearing) is corrected with the other alone (PARTIAL)."""
+    finite0, finite1 = abs(z[0]) < math.inf, abs(z[1]) < math.inf
+    if not (finite0 | finite1):
         return x, P, MISSING
     if kind == UKF:
         y, S, C = _ukf_innovation2(sensor_kind, x, P, z, R, _seven(p, WM), _seven(p, WC), p[SCALE], mark)
     else:  # EKF: a sensor of its own runs compiled with a filter with a model alone, UKF or EKF (``sim.cycle.compiled_path``)
         y, S, C = _ekf_innovation2(sensor_kind, x, P, z, R, mark)
-    return _correct2(x, P, y, S, C, p[GATES + 2])
+    if finite0 & finite1:
+        return _correct2(x, P, y, S, C, p[GATES + 2])
+    if finite0:
+        return _correct1(x, P, y[0], S[0], (C[0], C[2], C[4]), p[GATES + 1])
+    return _correct1(x, P, y[1], S[2], (C[1], C[3], C[5]), p[GATES + 1])
 
 
 def filter_params(Q=None, R=None, weights=NO_WEIGHTS, gates=(np.inf,) * 4, raise_on_repair=False):

@@ -188,12 +188,30 @@ def _command(s, c, t, elapsed, x, P, status, code, refused, reacquired):
 
 
 @jit
+def _advanced(c, x, P, v, w, elapsed):
+    """The filter's predict of (x, P) with the input (v, w) over elapsed s, the stored P checked first (the
+    kernels take a healthy P: it may be the user's P0); Q is per nominal step, so over the time that passed
+    it is the process noise of elapsed / dt steps. (x, P, status, code): the code 0, or ``WARN_PREDICT`` on
+    a repair (``RAISE_PREDICT`` with a filter that raises)."""
+    kind = int(c[FILTER_KIND])
+    p = _part(c, FILTER_AT, int(c[PATH_AT] - c[FILTER_AT]))
+    repaired = 0
+    if kind != pose.NO_FILTER:
+        P, repaired = pose.checked_covariance(P)
+    x, P, status = pose.predict(kind, p, x, P, v, w, elapsed, elapsed / c[DT])
+    status |= repaired
+    code = 0
+    if status & REPAIRED:
+        code = RAISE_PREDICT if p[pose.RAISE] != 0.0 else WARN_PREDICT
+    return x, P, status, code
+
+
+@jit
 def _cycle(s, c, t, z0, z1, z2):
     """One control cycle: filter the pose (z0, z1, z2) measured at time t; returns (v, w, code), s updated.
 
     Until the first whole pose the command is (0, 0) (MISSING); that pose starts the filter. A pose
-    with non-finite components is corrected from the finite ones. The stored P of a filter is checked
-    before the predict (the kernels take a healthy P): it may be the user's P0. A whole pose that is
+    with non-finite components is corrected from the finite ones (the predict: ``_advanced``). A whole pose that is
     the gate's ``REACQUIRE_AFTER``-th refusal in a row or later (a pose taken ends the run, one missing
     does not) starts the filter afresh instead, as the first pose did (that pose, P0): USED, and the
     code has ``WARN_REACQUIRED``.
@@ -207,20 +225,12 @@ def _cycle(s, c, t, z0, z1, z2):
             s[STATUS], s[REACQUIRED] = MISSING, 0.0
             return 0.0, 0.0, 0
         return _command(s, c, t, elapsed, (z0, z1, z2), _six(c, int(c[P0_AT])), USED, 0, 0.0, 0.0)
+    x, P, status, code = _advanced(c, (s[X], s[X + 1], s[X + 2]), _six(s, COV), s[COMMAND], s[COMMAND + 1], elapsed)
+    if code == RAISE_PREDICT:
+        return 0.0, 0.0, code
     kind = int(c[FILTER_KIND])
     p = _part(c, FILTER_AT, int(c[PATH_AT] - c[FILTER_AT]))
-    P, repaired = _six(s, COV), 0
-    if kind != pose.NO_FILTER:
-        P, repaired = pose.checked_covariance(P)
-    # Q is per nominal step: over the time that passed, the process noise of elapsed / dt steps
-    x, P, status = pose.predict(kind, p, (s[X], s[X + 1], s[X + 2]), P, s[COMMAND], s[COMMAND + 1], elapsed, elapsed / c[DT])
-    status |= repaired
     raising = p[pose.RAISE] != 0.0
-    code = 0
-    if status & REPAIRED:
-        if raising:
-            return 0.0, 0.0, RAISE_PREDICT
-        code = WARN_PREDICT
     refused, reacquired = s[REFUSED], 0.0
     if _finite(x, P):  # else: stop, in _command
         x, P, updated = pose.update(kind, p, x, P, (z0, z1, z2))
@@ -289,18 +299,10 @@ def _predicted(s, c, t, v, w):
         if elapsed > 0.0 and started:
             if not math.isfinite(elapsed):
                 return STEP_NOT_FINITE, x, P, started
-            kind = int(c[FILTER_KIND])
-            p = _part(c, FILTER_AT, int(c[PATH_AT] - c[FILTER_AT]))
-            repaired = 0
-            if kind != pose.NO_FILTER:
-                P, repaired = pose.checked_covariance(P)
-            x, P, status = pose.predict(kind, p, x, P, v, w, elapsed, elapsed / c[DT])  # Q over elapsed / dt nominal steps
-            if (status | repaired) & REPAIRED:
-                if p[pose.RAISE] != 0.0:
-                    return RAISE_PREDICT, x, P, started
-                code = WARN_PREDICT
+            x, P, _, code = _advanced(c, x, P, v, w, elapsed)
     elif not started and c[HAS_START] != 0.0:
-        x, P, started = (c[int(c[START_AT])], c[int(c[START_AT]) + 1], c[int(c[START_AT]) + 2]), _six(c, int(c[P0_AT])), True
+        start = _part(c, START_AT, 3)
+        x, P, started = (start[0], start[1], start[2]), _six(c, int(c[P0_AT])), True
     return code, x, P, started
 
 

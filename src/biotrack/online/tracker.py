@@ -164,12 +164,16 @@ class Tracker:
     ``seed`` seeds a filter that draws random numbers (the particle filter) as run 0 of a simulation.
     ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
     covariance of that estimate. The components are fixed at construction (``compiled`` says
-    whether the step is the compiled cycle).
+    whether the calls are the compiled cycle's kernels: they are when the components allow it, unless
+    ``compiled=False``, which runs every call through the objects).
     """
 
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
                  limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE,
-                 reacquire_after: "int | None" = REACQUIRE_AFTER, sensor: "SensorConfig | None" = None, start=None):
+                 reacquire_after: "int | None" = REACQUIRE_AFTER, sensor: "SensorConfig | None" = None, start=None,
+                 compiled: bool = True):
+        if not isinstance(compiled, (bool, np.bool_)):
+            raise TypeError(f"compiled must be True (the kernels, where the components allow them) or False (the objects), got {compiled!r}")
         _check_components(reference, controller, filter, limits, seed, gate_probability, reacquire_after)
         if sensor is not None and not isinstance(sensor, SensorConfig):
             raise TypeError(f"sensor must be a biotrack.sensors.SensorConfig (a scenario's sensor section) or None (the pose), got {sensor!r}")
@@ -194,7 +198,7 @@ class Tracker:
             raise ValueError(f"P0 is required with the {self._sensor.type} sensor: the covariance of the start pose")
         self._P0 = np.zeros((3, 3)) if P0 is None else check_covariance("P0", P0, 3)
         self._reads_pose = self._sensor.reads_pose
-        self._compiled = cycle.compiled_path(controller, self._filter, reference=reference, sensor=self._sensor)
+        self._compiled = bool(compiled) and cycle.compiled_path(controller, self._filter, reference=reference, sensor=self._sensor)
         if self._compiled:
             self._constants = online.constants(reference, controller, self._filter, self._P0, self.dt, self._limits, self._reacquire_after,
                                                self._start)
@@ -202,7 +206,7 @@ class Tracker:
 
     @classmethod
     def from_scenario(cls, scenario: "Scenario | str", gate_probability: "float | None" = PLAUSIBLE,
-                      reacquire_after: "int | None" = REACQUIRE_AFTER) -> "Tracker":
+                      reacquire_after: "int | None" = REACQUIRE_AFTER, compiled: bool = True) -> "Tracker":
         """A tracker with the scenario's reference, controller, filter and initial covariance."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if sc.sensor.delay > 0:
@@ -210,7 +214,7 @@ class Tracker:
                              "given (update(t, z) with t the time it was taken, at most the time of the last call)")
         start = None if sc.sensor.reads_pose else sc.start_estimate  # the filter starts at the start pose, as simulate's does
         return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
-                   gate_probability, reacquire_after, sensor=sc.sensor, start=start)
+                   gate_probability, reacquire_after, sensor=sc.sensor, start=start, compiled=compiled)
 
     dt = property(lambda self: self._dt, doc="The nominal control period (s).")
     seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
@@ -547,13 +551,13 @@ class Tracker:
         key = id(sensor)
         if key not in self._readings:
             model = getattr(self._filter, "model", None)
-            reads_pose = model is None or model.is_unicycle_pose
+            measures_pose = model is None or model.is_unicycle_pose  # the filter's own measurement is the pose
             own = None if sensor.type == "pose" else sensor.R_matrix(None)
-            filters = cycle.sensor_filters(self._filter, sensor, own) if sensor.type != "pose" or reads_pose else None
+            filters = cycle.sensor_filters(self._filter, sensor, own) if sensor.type != "pose" or measures_pose else None
             way = None
             if self._compiled and sensor.type != "pose":
                 way = (sensor.kind.KIND, sensors.marks(sensor) if sensor.type == "landmarks" else np.zeros((1, 2)), _reading_R(own))
-            elif self._compiled and reads_pose:
+            elif self._compiled and measures_pose:
                 R = getattr(self._filter, "R", None)  # none: no filter, which takes the pose itself
                 way = (sensors.POSE, np.zeros((1, 2)), np.array(pose_kernels.sym6(R) if R is not None else np.zeros(6)))
             self._readings[key] = (sensor, filters, way)

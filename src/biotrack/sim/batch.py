@@ -28,6 +28,7 @@ from ..sensors import compiled as sensors
 from ..sensors import faults, odometry
 from ..sensors.base import schedule
 from . import cycle, kinds, streaming
+from .cycle import get3, get6, set3, set6
 
 
 class Loop(NamedTuple):
@@ -82,26 +83,6 @@ LANES = 16
 """Runs a block steps side by side, lane j the j-th: two 512-bit registers of doubles (8 lanes did not vectorise)."""
 
 
-@jit_inline
-def _get3(a, j):
-    return a[0, j], a[1, j], a[2, j]
-
-
-@jit_inline
-def _set3(a, j, t):
-    a[0, j], a[1, j], a[2, j] = t
-
-
-@jit_inline
-def _get6(a, j):
-    return a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j]
-
-
-@jit_inline
-def _set6(a, j, t):
-    a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j] = t
-
-
 def _out_of_line_estimate(kind):
     """``cycle.estimate`` for a filter of this kind, for the rare lane ``pose.fast_step`` leaves out: compiled
     once, out of line, with the kind as a constant (so with that filter's kernels alone)."""
@@ -137,7 +118,7 @@ def _commands(law_kind, lanes, L, command, x_, law_s, v_, w_, stopped_, acc):
     ref_k, v_d_k, w_d_k, ramp_k = command
     dt = L.dt
     for j in range(lanes):
-        x = _get3(x_, j)
+        x = get3(x_, j)
         v_new, w_new, law_new = cycle.command(law_kind, L.law, ref_k, x, v_d_k, w_d_k, ramp_k, law_s[j], (v_[j], w_[j]), L.bounds, dt, dt)
         stopped = stopped_[j] | (not cycle.executable(v_new, w_new, law_new))  # never executed: the robot stops and stays at rest
         v = vmath.select(stopped, 0.0, v_new)
@@ -152,25 +133,25 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
     """The filter's half of a step for every lane, by the filter of this kind (a constant): the branch-free
     ``pose.fast_step`` in a loop that vectorises, then the lanes it leaves out taken again one by one."""
     for j in range(lanes):
-        x, P = _get3(x_, j), _get6(P_, j)
-        _set3(x_before, j, x)
-        _set6(P_before, j, P)
-        x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
-        _set3(x_, j, x)
-        _set6(P_, j, P)
+        x, P = get3(x_, j), get6(P_, j)
+        set3(x_before, j, x)
+        set6(P_before, j, P)
+        x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt, get3(z_, j))
+        set3(x_, j, x)
+        set6(P_, j, P)
         extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
         status_[j] = status | extra_[j]
     for j in range(lanes):
         if not exact_[j]:
-            x, P = _get3(x_before, j), _get6(P_before, j)
+            x, P = get3(x_before, j), get6(P_before, j)
             if filter_kind == UKF:
-                x, P, status = _estimate_ukf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
+                x, P, status = _estimate_ukf(L.filter, x, P, v_[j], w_[j], L.dt, get3(z_, j))
             elif filter_kind == EKF:
-                x, P, status = _estimate_ekf(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
+                x, P, status = _estimate_ekf(L.filter, x, P, v_[j], w_[j], L.dt, get3(z_, j))
             else:  # NO_FILTER, the last filter kind (no other gets here: ``run_batch`` checks the kinds)
-                x, P, status = _estimate_none(L.filter, x, P, v_[j], w_[j], L.dt, _get3(z_, j))
-            _set3(x_, j, x)
-            _set6(P_, j, P)
+                x, P, status = _estimate_none(L.filter, x, P, v_[j], w_[j], L.dt, get3(z_, j))
+            set3(x_, j, x)
+            set6(P_, j, P)
             status_[j] = status | extra_[j]
 
 
@@ -180,28 +161,28 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
     loop over lanes (the branch-free ``pose.fast_predict``, the lanes it leaves out predicted again one by
     one), then, when step k + 1 takes a sample, each lane's readings fused (``cycle.fuse_sample``)."""
     for j in range(lanes):
-        x, P = _get3(x_, j), _get6(P_, j)
-        _set3(x_before, j, x)
-        _set6(P_before, j, P)
+        x, P = get3(x_, j), get6(P_, j)
+        set3(x_before, j, x)
+        set6(P_before, j, P)
         x, P, exact_[j] = pose.fast_predict(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt)
-        _set3(x_, j, x)
-        _set6(P_, j, P)
+        set3(x_, j, x)
+        set6(P_, j, P)
         extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
         status_[j] = extra_[j] | MISSING
     for j in range(lanes):
         if not exact_[j]:
             if filter_kind == UKF:
-                x, P, status = _predict_ukf(L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt)
+                x, P, status = _predict_ukf(L.filter, get3(x_before, j), get6(P_before, j), v_[j], w_[j], L.dt)
             else:  # EKF: fast_predict leaves no lane out without a filter
-                x, P, status = _predict_ekf(L.filter, _get3(x_before, j), _get6(P_before, j), v_[j], w_[j], L.dt)
-            _set3(x_, j, x)
-            _set6(P_, j, P)
+                x, P, status = _predict_ekf(L.filter, get3(x_before, j), get6(P_before, j), v_[j], w_[j], L.dt)
+            set3(x_, j, x)
+            set6(P_, j, P)
             status_[j] = status | extra_[j] | MISSING
     if Sn.due[k + 1]:
         for j in range(lanes):
-            x, P, status = cycle.fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, _get3(x_, j), _get6(P_, j), r_, j)
-            _set3(x_, j, x)
-            _set6(P_, j, P)
+            x, P, status = cycle.fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, get3(x_, j), get6(P_, j), r_, j)
+            set3(x_, j, x)
+            set6(P_, j, P)
             status_[j] = (status_[j] & ~MISSING) | status
 
 
@@ -210,10 +191,10 @@ def _late_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extr
     """The filter's half of step k for every lane when a reading reaches the filter ``Sn.delay`` steps after
     it is taken (``cycle.fuse_late``), lane by lane."""
     for j in range(lanes):
-        x, P, status = cycle.fuse_late(filter_kind, sensor_kind, Sn, L.filter, L.dt, k, v_[j], w_[j], _get3(x_, j), _get6(P_, j), r_, xl_, Pl_,
+        x, P, status = cycle.fuse_late(filter_kind, sensor_kind, Sn, L.filter, L.dt, k, v_[j], w_[j], get3(x_, j), get6(P_, j), r_, xl_, Pl_,
                                        u_ring, r_ring, j)
-        _set3(x_, j, x)
-        _set6(P_, j, P)
+        set3(x_, j, x)
+        set6(P_, j, P)
         extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
         status_[j] = status | extra_[j]
 
@@ -282,28 +263,28 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
         m = min(lanes, hi - base)
         for j in range(lanes):
             p, z, x, lam, g, held = cycle.world_start(W, V, words, run_ids[base + min(j, m - 1)], states, j)
-            _set3(p_, j, p)
-            _set3(z_, j, z)
-            _set3(x_, j, x)
-            _set3(lam_, j, lam)
-            _set3(held_, j, held)
+            set3(p_, j, p)
+            set3(z_, j, z)
+            set3(x_, j, x)
+            set3(lam_, j, lam)
+            set3(held_, j, held)
             cycle.put_gens(gens, j, g)
             keys[0, j], keys[1, j] = g[0][0], g[0][1]
             P, repaired = P0, 0
             if filter_kind != NO_FILTER:  # the kernels take a healthy P: P0 is checked (and flagged) once (written out: a
                 # comparison of this kernel's constant, which numba prunes, so a run without a filter compiles no repair)
                 P, repaired = pose.checked_covariance(P0)
-            _set6(P_, j, P)
+            set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
                 P_prior = P
                 x, P, status = cycle.sensor_start(filter_kind, sensor_kind, Sn, L.filter, words, run_ids[base + min(j, m - 1)], p, P, e_, r_, sgen,
                                                   sfgen, s_held, j)
-                _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
+                set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
                 if late:
                     x, P, status = cycle.late_start(Sn.start, P_prior, r_, xl_, Pl_, r_ring, j)
-                _set3(x_, j, x)
-                _set6(P_, j, P)
+                set3(x_, j, x)
+                set6(P_, j, P)
                 status_[j] = status | repaired
             if use_odometry:
                 g = run_state(words, run_ids[base + min(j, m - 1)], odometry.STREAM)
@@ -318,13 +299,13 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             steady = k >= steps // 2
             ref_xy = (ref[k, 0], ref[k, 1])
             for j in range(lanes):
-                streaming.add_pose(acc, j, _get3(p_, j), _get3(z_, j), _get3(x_, j), ref_xy, status_[j], steady)
+                streaming.add_pose(acc, j, get3(p_, j), get3(z_, j), get3(x_, j), ref_xy, status_[j], steady)
             if L.record:
                 for j in range(m):
                     i = base + j
-                    _put(pose_h, i, k, _get3(p_, j))
-                    _put(meas_h, i, k, _get3(z_, j))
-                    pose.store(est_h[i], cov_h[i], k, _get3(x_, j), _get6(P_, j))  # at k = 0 the P0 the filter starts from (repaired where it had to be)
+                    _put(pose_h, i, k, get3(p_, j))
+                    _put(meas_h, i, k, get3(z_, j))
+                    pose.store(est_h[i], cov_h[i], k, get3(x_, j), get6(P_, j))  # at k = 0 the P0 the filter starts from (repaired where it had to be)
                     status_h[i, k] = status_[j]
                     if sensor_kind != THESIS_SENSOR:
                         for q in range(size):
@@ -349,27 +330,27 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 v, w = v_[j], w_[j]
                 key = (keys[0, j], keys[1, j], keys[0, j], keys[1, j])
                 g = cycle.take_gens(gens, j) if draws_kept else (key, key, key, (key, key, key))
-                p, z, flags, lam, g, held = cycle.world_step(W, V, k, t_next, states, j, v, w, dt, _get3(lam_, j), g, _get3(held_, j))
+                p, z, flags, lam, g, held = cycle.world_step(W, V, k, t_next, states, j, v, w, dt, get3(lam_, j), g, get3(held_, j))
                 if draws_kept:
                     cycle.put_gens(gens, j, g)
-                _set3(p_, j, p)
-                _set3(z_, j, z)
-                _set3(lam_, j, lam)
-                _set3(held_, j, held)
+                set3(p_, j, p)
+                set3(z_, j, z)
+                set3(lam_, j, lam)
+                set3(held_, j, held)
                 flags_[j] = flags
             if sensor_kind != THESIS_SENSOR:  # the sensor's sample of the new poses, where one is due
                 for j in range(lanes):
                     if Sn.due[k + 1]:
                         g = (sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3])
                         fg = faults.take_fault_gens(sfgen, j)
-                        g, fg, flags_[j] = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, _get3(p_, j), t_next, Sn.coefficient[k + 1],
+                        g, fg, flags_[j] = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, get3(p_, j), t_next, Sn.coefficient[k + 1],
                                                           g, fg, e_, r_, s_held, j)
                         sgen[j, 0], sgen[j, 1], sgen[j, 2], sgen[j, 3] = g
                         if sensor_faults:
                             faults.put_fault_gens(sfgen, j, fg)
-                        _set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
+                        set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
                     else:
-                        _set3(z_, j, (math.nan, math.nan, math.nan))
+                        set3(z_, j, (math.nan, math.nan, math.nan))
             if physical:
                 for j in range(m):
                     streaming.add_plant(acc, j, states)
@@ -395,7 +376,7 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
                 _filter_steps(NO_FILTER, lanes, L, x_, P_, status_, extra_, fv, fw, z_, stopped_, x_before, P_before, exact_)
             extra_[:] = 0
         for j in range(m):
-            streaming.end(acc, j, _get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
+            streaming.end(acc, j, get3(p_, j), (ref[steps, 0], ref[steps, 1]), dt, out, base + j)
     keep_alive(owners)
 
 

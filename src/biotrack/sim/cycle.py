@@ -293,6 +293,28 @@ def fuse_sample(filter_kind, sensor_kind, S, marks, p, x, P, r, j):
 
 
 @jit_inline
+def get3(a, j):
+    """Column j of a (3, robots) array: a pose."""
+    return a[0, j], a[1, j], a[2, j]
+
+
+@jit_inline
+def set3(a, j, t):
+    a[0, j], a[1, j], a[2, j] = t
+
+
+@jit_inline
+def get6(a, j):
+    """Column j of a (6, robots) array: a covariance's upper triangle."""
+    return a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j]
+
+
+@jit_inline
+def set6(a, j, t):
+    a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j] = t
+
+
+@jit_inline
 def _put4(a, i, g):
     a[i, 0], a[i, 1], a[i, 2], a[i, 3] = g
 
@@ -318,8 +340,8 @@ def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, 
 def late_start(x, P, r, xl_, Pl_, r_ring, j):
     """Robot j's start when its readings reach the filter ``delay`` steps late (``fuse_late``): the lagged
     belief is the prior (x, P) and its first sample, in column j of r, waits in the ring; (x, P, MISSING)."""
-    xl_[0, j], xl_[1, j], xl_[2, j] = x
-    Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = P
+    set3(xl_, j, x)
+    set6(Pl_, j, P)
     for q in range(r.shape[0]):
         r_ring[q, j] = r[q, j]
     return x, P, MISSING
@@ -348,8 +370,7 @@ def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, x, P, r, xl_, Pl_, 
         for q in range(size):
             arrives |= math.isfinite(r_ring[rows + q, j])
     status = 0 if arrives else MISSING
-    xl = (xl_[0, j], xl_[1, j], xl_[2, j])
-    Pl = (Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j])
+    xl, Pl = get3(xl_, j), get6(Pl_, j)
     if a > 0:  # the lagged belief at a
         u = 2 * ((a - 1) % ring)
         xl, Pl, predicted = pose.predict(filter_kind, fp, xl, Pl, u_ring[u, j], u_ring[u + 1, j], dt)
@@ -360,8 +381,8 @@ def fuse_late(filter_kind, sensor_kind, Sn, fp, dt, k, v, w, x, P, r, xl_, Pl_, 
             xl, Pl, fused = fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, xl, Pl, r_ring[rows:rows + size], j)
             status |= fused
         x, P, first = xl, Pl, a
-    xl_[0, j], xl_[1, j], xl_[2, j] = xl
-    Pl_[0, j], Pl_[1, j], Pl_[2, j], Pl_[3, j], Pl_[4, j], Pl_[5, j] = Pl
+    set3(xl_, j, xl)
+    set6(Pl_, j, Pl)
     for q in range(first, k + 1):
         u = 2 * (q % ring)
         x, P, predicted = pose.predict(filter_kind, fp, x, P, u_ring[u, j], u_ring[u + 1, j], dt)
