@@ -59,7 +59,8 @@ GPS = SensorConfig(type="position", R=[4e-4, 9e-4])
 def _objects_twin(tracker):
     """The same tracker through the component objects (``compiled=False``)."""
     other = biotrack.Tracker(tracker.reference, tracker.controller, tracker.filter, tracker.covariance, tracker.dt, tracker.limits,
-                             tracker.seed, None, tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start, compiled=False)
+                             tracker.seed, None, tracker.reacquire_after, sensor=tracker.sensor, start=tracker.start, compiled=False,
+                             history=tracker.history)
     assert tracker.compiled and not other.compiled
     return other
 
@@ -166,12 +167,10 @@ def test_the_asynchronous_calls_refuse_what_they_cannot_take_naming_it():
     with pytest.raises(ValueError, match="z must be a reading of the landmarks sensor, 5 x 2 numbers"):
         tracker.update(0.0, [1.0, 2.0])
     tracker.update(0.1, np.full((5, 2), np.nan))
-    with pytest.raises(ValueError, match="t must not go back"):
+    with pytest.raises(ValueError, match="t must not go back"):  # no history kept: ``test_tracker_late``
         tracker.update(0.05, np.full((5, 2), np.nan))
     with pytest.raises(ValueError, match="u must be an input .v, w."):
         tracker.predict(0.2, u=(1.0, np.nan))
-    with pytest.raises(ValueError, match="sensor.delay is the simulated sensor's"):
-        biotrack.Tracker.from_scenario(biotrack.load_scenario("circle-landmarks", {"sensor.delay": 0.1}))
     with pytest.raises(ValueError, match="give the start pose"):
         biotrack.Tracker(biotrack.load_scenario("circle-landmarks").reference, biotrack.control.Bioinspired(), sensor=SensorConfig(type="position", R=1e-4))
 

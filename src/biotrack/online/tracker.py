@@ -16,7 +16,8 @@ gives the command from the estimate at t; ``step(t, z)`` is
 ``update(t, z)`` then ``command(t)``. For compiled components each is one kernel call on the same state
 array (``online.predict``, ``update``, ``command``), for the pose, position and landmark sensors alike; a
 reading the kernels do not take (a pose with its R given to a filter of another measurement) hands the
-state over to the objects.
+state over to the objects. A reading taken before the last call (a late one: ``history``) is fused at
+its own time, the filter's calls since run again (``online.history``).
 
 The gate that refuses a wild reading must not refuse a robot that really went elsewhere (pushed,
 slipping, stalled): the ``reacquire_after``-th whole pose in a row that it refuses starts the filter
@@ -32,7 +33,7 @@ import warnings
 
 import numpy as np
 
-from ..checks import check_covariance, check_time_step
+from ..checks import check_covariance, check_number, check_time_step
 from ..control.base import Controller
 from ..control.limits import CommandLimits
 from ..estimation import NoFilter
@@ -45,6 +46,7 @@ from ..sensors import SensorConfig
 from ..sensors import compiled as sensors
 from ..sim import cycle
 from . import compiled as online
+from .history import Call, History
 
 _FLOAT64 = np.dtype(np.float64)
 
@@ -165,13 +167,16 @@ class Tracker:
     ``P0`` (default: the filter's R, as the first estimate is the first measurement) is the
     covariance of that estimate. The components are fixed at construction (``compiled`` says
     whether the calls are the compiled cycle's kernels: they are when the components allow it, unless
-    ``compiled=False``, which runs every call through the objects).
+    ``compiled=False``, which runs every call through the objects). ``history`` (s, default 0: none) is
+    how long before the last call a reading given to ``update`` may have been taken: such a late reading is
+    fused at its own time, the filter's part of every call since run again (``online.history``; the
+    commands sent and the controller's state stay as they were).
     """
 
     def __init__(self, reference: Reference, controller: Controller, filter: "Filter | None" = None, P0=None, dt: float = 0.01,
                  limits: "CommandLimits | None" = None, seed: int = 0, gate_probability: "float | None" = PLAUSIBLE,
                  reacquire_after: "int | None" = REACQUIRE_AFTER, sensor: "SensorConfig | None" = None, start=None,
-                 compiled: bool = True):
+                 compiled: bool = True, history: float = 0.0):
         if not isinstance(compiled, (bool, np.bool_)):
             raise TypeError(f"compiled must be True (the kernels, where the components allow them) or False (the objects), got {compiled!r}")
         _check_components(reference, controller, filter, limits, seed, gate_probability, reacquire_after)
@@ -184,6 +189,8 @@ class Tracker:
         if self._start is None and not self._sensor.reads_pose:
             raise ValueError(f"the {self._sensor.type} sensor reads no pose to start the filter from: give the start pose (start=)")
         self._readings = {}  # per sensor given to ``update``: ``_reading``
+        span = check_number("history", history, at_least=0, unit="(s)")
+        self._history = History(span) if span > 0 else None  # the calls a late reading goes back through
         self._dt = check_time_step(dt)
         self._reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._seed = int(seed)
@@ -191,7 +198,7 @@ class Tracker:
         self._controller = controller
         self._limits = limits if limits is not None else CommandLimits()
         self._filter = _gated(filter if filter is not None else NoFilter(), gate_probability)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         if P0 is None and self._sensor.reads_pose:  # the filter starts from the first measurement, so from its covariance
             P0 = getattr(self._filter, "R", None)
         if P0 is None and not self._sensor.reads_pose:
@@ -206,15 +213,16 @@ class Tracker:
 
     @classmethod
     def from_scenario(cls, scenario: "Scenario | str", gate_probability: "float | None" = PLAUSIBLE,
-                      reacquire_after: "int | None" = REACQUIRE_AFTER, compiled: bool = True) -> "Tracker":
-        """A tracker with the scenario's reference, controller, filter and initial covariance."""
+                      reacquire_after: "int | None" = REACQUIRE_AFTER, compiled: bool = True, history: "float | None" = None) -> "Tracker":
+        """A tracker with the scenario's reference, controller, filter and initial covariance; ``history``
+        (default: the sensor's ``delay``) as ``Tracker``'s: the scenario's late readings, each given to
+        ``update`` at the time it was taken, when it arrives, are fused as ``simulate`` fuses them."""
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        if sc.sensor.delay > 0:
-            raise ValueError(f"scenario {sc.name!r}: sensor.delay is the simulated sensor's; a tracker fuses each reading as it is "
-                             "given (update(t, z) with t the time it was taken, at most the time of the last call)")
-        start = None if sc.sensor.reads_pose else sc.start_estimate  # the filter starts at the start pose, as simulate's does
+        # the filter starts at the start pose, as simulate's does (a late sensor's first reading comes after the first command)
+        start = sc.start_estimate if not sc.sensor.reads_pose or sc.sensor.delay > 0 else None
         return cls(sc.reference, sc.controller.build(), sc.build_filter(), sc.initial_covariance, sc.dt, sc.limits, sc.seed,
-                   gate_probability, reacquire_after, sensor=sc.sensor, start=start, compiled=compiled)
+                   gate_probability, reacquire_after, sensor=sc.sensor, start=start, compiled=compiled,
+                   history=sc.sensor.delay if history is None else history)
 
     dt = property(lambda self: self._dt, doc="The nominal control period (s).")
     seed = property(lambda self: self._seed, doc="The seed of a filter that draws random numbers.")
@@ -225,6 +233,8 @@ class Tracker:
     sensor = property(lambda self: self._sensor, doc="The ``SensorConfig`` whose readings ``update`` takes by default.")
     start = property(lambda self: None if self._start is None else self._start.copy(),
                      doc="The pose the first asynchronous call starts the filter at (None: the first whole pose read).")
+    history = property(lambda self: 0.0 if self._history is None else self._history.span,
+                       doc="How long (s) before the last call a reading given to ``update`` may have been taken (0: none).")
     reacquire_after = property(lambda self: self._reacquire_after,
                                doc="The poses the gate may refuse in a row before the filter starts afresh (None: never).")
 
@@ -239,6 +249,8 @@ class Tracker:
     def reset(self):
         """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
         self._warned = False  # the ReacquiredWarning: once between resets
+        if self._history is not None:
+            self._history.clear()
         if self._compiled:
             self._s = online.initial_state()
             return
@@ -315,6 +327,16 @@ class Tracker:
         (or a later one) restarts the filter from z instead (``reacquired``). t must increase from one
         step to the next.
         """
+        if self._history is None:
+            return self._step(t, z)
+        with self._lock:
+            u = self._input_now(step=True)
+            v, w = self._step(t, z)
+            self._record(_time(t), u, (_pose(z), self._sensor, None), restarted=self.reacquired)
+            return v, w
+
+    def _step(self, t, z):
+        """``step`` itself (``step`` keeps the call for the late readings, with a history)."""
         if not (self._compiled and self._reads_pose):
             if not self._reads_pose:
                 raise ValueError(f"step(t, z) takes a pose; this tracker's {self._sensor.type} sensor reads none: "
@@ -430,14 +452,13 @@ class Tracker:
         if not self._compiled:
             return
         s = self._s
+        calls = [] if self._history is None else [c._replace(belief=self._objects_belief(c.belief)) for c in self._history.calls]
         self._compiled = False
         self.reset()
-        if s[online.STARTED]:
-            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
-            P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-            self._belief = self._filter.start(s[None, online.X : online.X + 3], P[None], seed=self.seed, runs=[0])
+        if self._history is not None:
+            self._history.calls = calls
+        self._belief, self._t, self._status = self._objects_belief(s)
         if s[online.TIMED]:
-            self._t = float(s[online.TIME])
             self._u = s[None, online.COMMAND : online.COMMAND + 2].copy()
         if s[online.COMMANDED]:
             self._t_command = float(s[online.T_COMMAND])
@@ -445,9 +466,17 @@ class Tracker:
             self._input = s[None, online.INPUT : online.INPUT + 2].copy()
         if self._controller.state_size:
             self._state = np.array([[s[online.LAW_STATE]]])
-        self._status = None if s[online.STATUS] < 0 else StepStatus(int(s[online.STATUS]))
         self._stopped, self._refused = bool(s[online.STOPPED]), int(s[online.REFUSED])
         self._reacquired, self._reacquisitions = int(s[online.REACQUIRED]), int(s[online.REACQUISITIONS])
+
+    def _objects_belief(self, s):
+        """(belief, time, status) of the objects from the compiled state s: ``_belief_now``'s form."""
+        belief = None
+        if s[online.STARTED]:
+            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
+            P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+            belief = self._filter.start(s[None, online.X : online.X + 3], P[None], seed=self.seed, runs=[0])
+        return belief, float(s[online.TIME]) if s[online.TIMED] else None, None if s[online.STATUS] < 0 else StepStatus(int(s[online.STATUS]))
 
     def _advance(self, t, u=None):
         """The belief predicted from the time of the last call to t with u (runs, 2; default the last input
@@ -480,16 +509,18 @@ class Tracker:
                 raise ValueError(f"u must be an input (v, w) of two finite numbers, got {u!r}")
             u = u[None]
         with self._lock:
+            used = None if self._history is None else self._input_now() if u is None else (float(u[0, 0]), float(u[0, 1]))
             if self._compiled:
                 t = _time(t)
                 given = u is not None
                 code = online.predict(self._s, self._constants, t, u[0, 0] if given else 0.0, u[0, 1] if given else 0.0, given)
                 if code:
                     self._finish(code, t, None, 0.0, 0.0)
-                return self.estimate
-            self._advance(t, u)
-            if u is not None:
-                self._input = u
+            else:
+                t = self._advance(t, u)
+                if u is not None:
+                    self._input = u
+            self._record(t, used, None)
             return self.estimate
 
     def update(self, t: float, z, sensor: "SensorConfig | None" = None, R=None):
@@ -515,15 +546,24 @@ class Tracker:
                 z = np.array(z, dtype=float).reshape(shape)
             except (TypeError, ValueError):
                 raise ValueError(f"z must be a reading of the {sensor.type} sensor, {shape[0]} x {shape[1]} numbers, got {z!r}") from None
-            if way and self._compiled:
-                return self._update_compiled(_time(t), z, way, R)
-            self._to_objects()
-            before = self._belief, self._t
-            try:
-                return self._update_objects(t, z, sensor, R, filters)
-            except Exception:  # a correction that raises (a covariance to repair, ``on_bad_covariance = "raise"``) changes nothing
-                self._belief, self._t = before
-                raise
+            t = _time(t)
+            if not (way and self._compiled):
+                self._to_objects()
+            last = self._last_time()
+            if self._history is not None and last is not None and t < last:
+                return self._update_late(t, z, sensor, R, last)
+            u = None if self._history is None else self._input_now()
+            if self._compiled:
+                status = self._update_compiled(t, z, way, R)  # a kernel writes nothing on an error
+            else:
+                before = self._belief_now()
+                try:
+                    status = self._update_objects(t, z, sensor, R, filters)
+                except Exception:  # a correction that raises (a covariance to repair, ``on_bad_covariance = "raise"``) changes nothing
+                    self._set_belief(before)
+                    raise
+            self._record(t, u, (z, sensor, R))
+            return status
 
     def _update_objects(self, t, z, sensor, R, filters):
         """``update`` through the objects (``filters``: ``_reading``'s)."""
@@ -535,12 +575,106 @@ class Tracker:
             self._belief = self._filter.start(z, self._P0[None], seed=self.seed, runs=[0])
             self._status = StepStatus.USED
             return self._status
+        return self._correct(z, sensor, R, filters)
+
+    def _correct(self, z, sensor, R, filters):
+        """The objects' belief corrected with the reading z of the sensor (its own R where given)."""
         own_R = R is not None and dataclasses.is_dataclass(self._filter) and hasattr(self._filter, "R")  # NoFilter has none to replace
         if own_R:
             filters = cycle.sensor_filters(self._filter, sensor, R)
         belief = cycle.fuse(filters, self._belief, z[None])
         self._belief, self._status = belief, StepStatus(int(belief.status[0]))
         return self._status
+
+    # ---- late readings: the calls since run again (``online.history``) -------------------------------
+
+    def _last_time(self):
+        """The time of the last call (None before the first)."""
+        if self._compiled:
+            return float(self._s[online.TIME]) if self._s[online.TIMED] else None
+        return self._t
+
+    def _input_now(self, step=False):
+        """The input (v, w) the next call predicts with: the last input given to ``predict`` or, before one
+        is (and always for ``step``), the last command."""
+        if self._compiled:
+            s = self._s
+            at = online.INPUT if s[online.INPUT_GIVEN] and not step else online.COMMAND
+            return float(s[at]), float(s[at + 1])
+        u = self._u if step or self._input is None else self._input
+        return (0.0, 0.0) if u is None else (float(u[0, 0]), float(u[0, 1]))
+
+    def _belief_now(self):
+        """The filter's state, to go back to: the compiled state array (a copy), or (belief, time, status)."""
+        return self._s.copy() if self._compiled else (self._belief, self._t, self._status)
+
+    def _set_belief(self, belief):
+        if self._compiled:
+            self._s[:] = belief
+        else:
+            self._belief, self._t, self._status = belief
+
+    def _record(self, t, u, reading, restarted=False):
+        """Keep the call (its time, the input it predicted with, its reading) for the late readings to come;
+        a filter that does not run (not started, or stopped) or started afresh keeps nothing from before."""
+        if self._history is None:
+            return
+        running = self._s[online.STARTED] != 0.0 if self._compiled else self._belief is not None
+        if not running or restarted:
+            self._history.clear()
+        if running:
+            self._history.add(Call(t, u, reading, self._belief_now()))
+
+    def _update_late(self, t, z, sensor, R, last):
+        """``update`` with a reading taken at t, before the last call: the filter back at the last call at or
+        before t, corrected with z, and the filter's part of each call since run again."""
+        if not np.any(np.isfinite(z)):  # nothing read: nothing to go back for
+            self._set_status(StepStatus.MISSING)
+            return StepStatus.MISSING
+        calls = self._history.calls
+        base = self._history.base(t)
+        if base is None:
+            raise ValueError(f"t = {t!r} s is {last - t:.6g} s before the last call ({last!r} s): a reading that late needs the calls "
+                             f"since, and the tracker keeps them for history = {self._history.span:g} s (while the filter runs)")
+        later = calls[base + 1 :]
+        present = self._belief_now()
+        try:
+            self._set_belief(calls[base].belief)
+            status = self._redo(t, later[0].u, (z, sensor, R))
+            redone = [Call(t, later[0].u, (z, sensor, R), self._belief_now())]
+            for call in later:
+                self._redo(call.t, call.u, call.reading)
+                redone.append(call._replace(belief=self._belief_now()))
+            after = self._belief_now()
+        finally:
+            self._set_belief(present)
+        calls[base + 1 :] = redone
+        if self._compiled:
+            self._s[online.X : online.COV + 6] = after[online.X : online.COV + 6]
+        else:
+            self._belief = after[0]
+        self._set_status(status)
+        return status
+
+    def _redo(self, t, u, reading):
+        """The filter's part of a call again: predicted to t with u, then corrected with the reading, if any."""
+        if self._compiled:
+            code = online.predict(self._s, self._constants, t, u[0], u[1], True)
+            if code:
+                self._finish(code, t, None, 0.0, 0.0)
+        else:
+            self._advance(t, np.array([u]))
+        if reading is None:
+            return None
+        z, sensor, R = reading
+        filters, way = self._reading(sensor)
+        return self._update_compiled(t, z, way, R) if self._compiled else self._correct(z, sensor, R, filters)
+
+    def _set_status(self, status):
+        if self._compiled:
+            self._s[online.STATUS] = int(status)
+        else:
+            self._status = StepStatus(status)
 
     def _reading(self, sensor):
         """(filters, way) for the sensor's readings, made once per sensor: the tracker's filter on each part of
@@ -576,28 +710,37 @@ class Tracker:
         the last command over the time since it; (0, 0) until the filter has started, and a stop, as in
         ``step``, should the estimate or the command not be finite or be absurd."""
         with self._lock:
-            if self._compiled:
-                t = _time(t)
-                v, w, code = online.command(self._s, self._constants, t)
-                if code:
-                    self._finish(code, t, None, v, w)
-                return v, w
-            t = self._advance(t)
-            if self._belief is None:
-                return 0.0, 0.0
-            elapsed = self.dt if self._t_command is None else t - self._t_command
-            self._t_command = t
-            self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
-            if not self._stopped:
-                previous = np.zeros((1, 2)) if self._u is None else self._u
-                ref = self._reference.sample(np.array([t]))
-                v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt,
-                                                    elapsed if elapsed > 0 else self.dt)
-                self._stopped = not cycle.executable_runs(v, w, state)[0]
-            if self._stopped:  # as ``step``: the filter starts afresh from the next pose (a sensor that reads none: after ``reset``)
-                self._belief = None
-                self._u = np.zeros((1, 2))
-                return 0.0, 0.0
-            self._state = state
-            self._u = np.array([[v[0], w[0]]])
-            return float(v[0]), float(w[0])
+            if self._history is None:
+                return self._command(t)
+            u = self._input_now()
+            v, w = self._command(t)
+            self._record(_time(t), u, None)
+            return v, w
+
+    def _command(self, t):
+        """``command`` itself (``command`` keeps the call for the late readings, with a history)."""
+        if self._compiled:
+            t = _time(t)
+            v, w, code = online.command(self._s, self._constants, t)
+            if code:
+                self._finish(code, t, None, v, w)
+            return v, w
+        t = self._advance(t)
+        if self._belief is None:
+            return 0.0, 0.0
+        elapsed = self.dt if self._t_command is None else t - self._t_command
+        self._t_command = t
+        self._stopped = not (np.all(np.isfinite(self._belief.x)) and np.all(np.isfinite(self._belief.P)))
+        if not self._stopped:
+            previous = np.zeros((1, 2)) if self._u is None else self._u
+            ref = self._reference.sample(np.array([t]))
+            v, w, state = cycle.command_objects(self._controller, self._limits, t, ref, self._belief.x, self._state, previous, self.dt,
+                                                elapsed if elapsed > 0 else self.dt)
+            self._stopped = not cycle.executable_runs(v, w, state)[0]
+        if self._stopped:  # as ``step``: the filter starts afresh from the next pose (a sensor that reads none: after ``reset``)
+            self._belief = None
+            self._u = np.zeros((1, 2))
+            return 0.0, 0.0
+        self._state = state
+        self._u = np.array([[v[0], w[0]]])
+        return float(v[0]), float(w[0])
