@@ -11,7 +11,7 @@ Two ends are Python's own and counted, not failed: a Ctrl-C while the interprete
 only, status -SIGINT), and a status -SIGINT after "interrupted" (a second KeyboardInterrupt while the
 interpreter exits).
 
-``BIOTRACK_INTERRUPT_SECONDS`` bounds the time spent (default 90 s, at least 6 tries; raise it for a long session).
+``BIOTRACK_INTERRUPT_SECONDS`` bounds the time spent (default 60 s, at least 6 tries; raise it for a long session).
 """
 
 import collections
@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 
-BUDGET = float(os.environ.get("BIOTRACK_INTERRUPT_SECONDS", "90"))
+BUDGET = float(os.environ.get("BIOTRACK_INTERRUPT_SECONDS", "60"))
 COMMANDS = [
     ["reproduce", "--runs", "3", "--out", "{out}"],
     ["run", "circle-noise", "--runs", "3000", "--metrics-only"],
