@@ -177,7 +177,6 @@ def test_the_asynchronous_calls_refuse_what_they_cannot_take_naming_it():
 
 def test_update_with_the_readings_own_R_is_the_filter_with_that_R():
     """``update(t, z, R=...)`` (a localizer's pose with its covariance) fuses as a tracker whose filter has R."""
-
     sc = biotrack.load_scenario("circle-noise")
     R = np.array([[4e-4, 1e-4, 0.0], [1e-4, 9e-4, 0.0], [0.0, 0.0, 2.5e-3]])
     given = biotrack.Tracker.from_scenario(sc)
