@@ -19,10 +19,8 @@ LIMITED = {"plant.type": "limited"}
 @pytest.mark.parametrize(("name", "overrides"), [
     ("circle-1", {}),
     ("line-noise", {"filter.type": "ukf"}),
-    ("circle-noise", {"robot.integrator": "exact_arc", "disturbance.wheel_radius_error": 0.05, "disturbance.heading_rate_bias": 0.02,
-                      "disturbance.kick_time": 1.0, "disturbance.kick": [0.1, 0.0, 0.2], "faults.outlier_probability": 0.05,
-                      "faults.outlier_size": 0.5}),
-])
+    ("circle-noise", {"disturbance.wheel_radius_error": 0.05, "disturbance.heading_rate_bias": 0.02, "disturbance.start_std": [0.1, 0.1, 0.05]}),
+])  # disturbances the plain loop takes (an exact arc or a kick has a loop of its own for each plant: 50 s to compile each)
 def test_no_limit_gives_the_kinematic_plants_bytes(name, overrides):
     sc = biotrack.load_scenario(name, {"T": 3.0, **overrides})
     ideal = biotrack.simulate(sc, runs=3, seed=2)

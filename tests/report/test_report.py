@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import biotrack
-from biotrack.report import Content, ReportConfig, SectionBuilder, Simulation, Text, reproduce
+from biotrack.report import SECTIONS, Content, ReportConfig, SectionBuilder, Simulation, Text, reproduce
 from biotrack.report.document import VERDICTS
 
 RUNS, SEED = 2, 3
@@ -133,13 +133,21 @@ def test_the_html_is_self_contained(cli_report):
 
 
 def test_the_same_seed_gives_the_same_bytes(cli_report, tmp_path):
-    """Rerun through the API in one process (the command used two): the metrics files are byte-identical.
-    (Figures are left out of the rerun to save time: the metrics do not depend on them.)"""
+    """Rerun through the API in one process (the command used two): every number written is the same, to the
+    byte. The rerun leaves out the figures (the metrics do not depend on them) and the physics section (its
+    MuJoCo runs are nine tenths of the time; ``test_the_physics_section_is_the_simulators`` holds them)."""
     out, _ = cli_report
-    report = reproduce(tmp_path, ReportConfig(runs=RUNS, seed=SEED), workers=1, draw_figures=False)
+    sections = [s for s in SECTIONS if s.key != "physics"]
+    report = reproduce(tmp_path, ReportConfig(runs=RUNS, seed=SEED), sections=sections, workers=1, draw_figures=False)
     assert report.ok
-    for name in ("metrics.csv", "metrics.json", "sweep.csv"):
-        assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
+    assert (tmp_path / "sweep.csv").read_bytes() == (out / "sweep.csv").read_bytes()
+    rerun, whole = ((folder / "metrics.csv").read_text().splitlines() for folder in (tmp_path, out))
+    names = {row.split(",", 1)[0] for row in rerun[1:]}
+    assert len(names) > 80 and rerun == [row for row in whole if row.split(",", 1)[0] in names or row == whole[0]]
+    rerun, whole = (json.loads((folder / "metrics.json").read_text()) for folder in (tmp_path, out))
+    assert rerun["simulations"] == {name: whole["simulations"][name] for name in rerun["simulations"]}
+    assert rerun["sections"] == {s.key: whole["sections"][s.key] for s in sections}
+    assert rerun["verdicts"] == [v for v in whole["verdicts"] if v["section"] != "physics"]
 
 
 def test_a_failed_experiment_is_reported_and_the_report_is_incomplete(tmp_path):

@@ -229,7 +229,7 @@ def _object_twin(component):
     ("line-landmarks", {"sensor.correlation_time": 0.5, "sensor.range_std_slope": 0.01}),
     ("line-noise", {"sensor.rate": 20.0, "sensor.correlation_time": 0.2}),
     ("circle-landmarks", {"sensor.delay": 0.05}),  # a late sensor: the lagged belief and its rings
-    ("line-position", {"sensor.delay": 0.3, "filter.type": "ekf", "filter.input": "odometry"}),
+    ("line-position", {"sensor.delay": 0.3, "filter.input": "odometry"}),  # (the UKF: its loop is tests/gym/test_env.py's too)
     ("line-noise", {"sensor.rate": 20.0, "sensor.delay": 0.01}),  # the pose, a step late
 ])
 def test_the_compiled_loop_reads_every_sensor_as_the_objects_do_to_1e_12(name, keys):

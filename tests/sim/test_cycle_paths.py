@@ -36,11 +36,13 @@ VARIANTS = {
     "dynamic": {"plant.type": "dynamic", "plant.torque_max": 0.4, "plant.friction": 0.3, "robot.com_offset": 0.03},
 }
 FIELDS = ("true_pose", "measurement", "estimate", "covariance", "v", "w", "measurement_status")
-COMPILED_APART = {"exact_arc": ("none", "ukf"), "dynamic": ("ekf", "ukf"), "heavy_tails": ("none", "ekf"), "limited": ("none", "ukf"),
-                  "kick": ("ekf", "ukf"), "outliers": ("none", "ekf")}
-"""The variants with a compiled loop of their own for each filter (20-40 s of CPU to compile each): each with
-two of the three filters, every filter with four of them (the other variants share the plain loop and run
-with every filter). A variant's code and a filter's are separate branches of the loop, pruned apart."""
+COMPILED_APART = {"exact_arc": ("ukf",), "dynamic": ("ukf",), "heavy_tails": ("ukf",), "limited": ("ukf",), "kick": ("ukf",)}
+"""The variants with a compiled loop of their own for each filter (30-50 s of CPU to compile each), each with
+the UKF, whose loop of the kick and of the tails another test compiles too (``tests/test_bounds.py``). The
+other variants run with every filter: they share the plain loop, or the faults' loop, which
+``tests/online/test_tracker_compiled.py`` compiles for every filter. A variant's code and a filter's are
+separate branches of the loop, pruned apart, so each is held once: every filter on the plain and the faults'
+loops, every variant on the UKF."""
 COMBINATIONS = [(f, v) for v in VARIANTS for f in FILTERS if f in COMPILED_APART.get(v, FILTERS)]
 
 
