@@ -681,13 +681,13 @@ def _as_the_local_tracker(world, cmds, estimates, expected_cmds, expected_estima
 def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_amcl_pose(world, offline, require):
     """The node's commands and estimates are those of a local Tracker fed the same predict / update / command
     calls: each odometry's twist predicts, each amcl_pose (R its covariance; all zero: noise.R) corrects, a
-    late pose is carried forward by the odometry's motion since its stamp, a pose with a covariance that is no
+    late pose is fused at its own time (the tracker's history, 1 s by default), a pose with a covariance that is no
     covariance is refused with a warning; with publish_tf, map -> odom on /tf is the estimate less the odometry."""
     TFMessage = _tf_message(require)
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from biotrack.ros.messages import compose, relative
+    from biotrack.ros.messages import compose
 
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
@@ -708,7 +708,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
     sigma = {0: 0.02, 20: 0.1, 40: 0.01, 60: 0.05, 80: 0.03, 100: 0.02}
     zero_cov, bad_cov, late = 60, 80, 100  # all-zero covariance (noise.R), not positive definite (refused), stamped 3 steps back
 
-    local = biotrack.Tracker.from_scenario("circle-noise")
+    local = biotrack.Tracker.from_scenario("circle-noise", history=1.0)  # the node's default history
     R_scenario = biotrack.load_scenario("circle-noise").noise.R_matrix
     expected_cmds, expected_estimates = [], []
     ns = lambda k: k * 10_000_000  # noqa: E731
@@ -739,9 +739,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
         if k == bad_cov:
             world.wait_for(lambda: "is not symmetric positive definite" in open(tracker.log).read(), "the refusal", 5.0)
             return
-        if k == late:  # carried from its stamp to the last odometry's by the odometry's own motion
-            z = compose(z, relative(odom_pose[taken], odom_pose[k]))
-        local.update(at(k), z, R=R_scenario if k == zero_cov else R)
+        local.update(at(taken), z, R=R_scenario if k == zero_cov else R)  # the late one at its own time
         expected_estimates.append(local.estimate)
         world.wait_for(lambda: len(estimates) == len(expected_estimates), "the estimate after a localizer pose", 5.0)
 
@@ -775,11 +773,12 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
 def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_with_its_fixes(world, offline):
     """circle-position (a GPS-like (x, y) at 10 Hz): the first odometry starts the filter at the start estimate,
     each odometry's twist predicts, each geometry_msgs/PointStamped on ``position`` corrects with sensor.R, a late
-    fix is carried by the odometry's motion since its stamp (turned by the estimate's heading); the node's commands
-    and estimates are those of a local Tracker fed the same calls."""
+    fix is fused at its own time, one older than the history left out with a warning; the node's commands and
+    estimates are those of a local Tracker fed the same calls."""
     from geometry_msgs.msg import PointStamped
 
-    from biotrack.ros.messages import point_stamped, relative
+    from biotrack.online import LateReadingError
+    from biotrack.ros.messages import point_stamped
 
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
@@ -794,7 +793,7 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
     odom_pose = _odometry_poses(v, w, 150)
     rng = np.random.default_rng(3)
     late = 90
-    local = biotrack.Tracker.from_scenario("circle-position")
+    local = biotrack.Tracker.from_scenario("circle-position", history=1.0)
     expected_cmds, expected_estimates = [], []
     ns = lambda k: k * 10_000_000  # noqa: E731
     at = lambda k: ns(k) / 1e9  # noqa: E731
@@ -810,17 +809,19 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
         world.wait_for(lambda: len(estimates) == len(expected_estimates), "the estimate after an odometry", 5.0)
 
     def send_fix(k):
-        taken = k - 3 if k == late else k
+        taken = {late: k - 3, too_late: k - 120}.get(k, k)
         z = truth[taken, :2] + rng.normal(0.0, 0.01, 2)
         fixes.publish(point_stamped(ns(taken), "map", z))
-        if k == late:  # the motion since its stamp, in the robot's frame then, turned by the heading then
-            dx, dy, dth = relative(odom_pose[taken], odom_pose[k])
-            heading = local.estimate[2] - dth
-            z = z + [dx * math.cos(heading) - dy * math.sin(heading), dx * math.sin(heading) + dy * math.cos(heading)]
-        local.update(at(k), z)
+        if k == too_late:  # 1.2 s late, beyond the history: left out, saying so, as the local tracker refuses it
+            with pytest.raises(LateReadingError, match="history = 1 s"):
+                local.update(at(taken), z)
+            world.wait_for(lambda: "1.200 s older than the last odometry: ignored" in open(tracker.log).read(), "the warning", 5.0)
+            return
+        local.update(at(taken), z)
         expected_estimates.append(local.estimate)
         world.wait_for(lambda: len(estimates) == len(expected_estimates), "the estimate after a fix", 5.0)
 
+    too_late = 140
     send_odometry(0)
     for k in range(150):
         if k % 10 == 0:

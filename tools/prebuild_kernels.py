@@ -61,6 +61,10 @@ env = gymnasium.make("biotrack/Tracking-v0")
 env.reset(seed=0)
 for _ in range(20):
     env.step(env.action_space.sample())
+envs = biotrack.gym.TrackingVectorEnv(num_envs=512, threads=2)  # and a vector env's robots in ranges on threads
+envs.reset(seed=0)
+for _ in range(20):
+    envs.step(envs.action_space.sample())
 """
 WORKLOADS = {
     "run line-noise": ["-m", "biotrack", "run", "line-noise"],

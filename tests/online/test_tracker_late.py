@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import biotrack
+from biotrack.online import LateReadingError
 from biotrack.sensors import SensorConfig
 
 # the late sensors of tests/sensors/test_sensors.py (their loops compiled there): landmarks 5 steps late, the pose 3
@@ -117,14 +118,14 @@ def test_what_a_history_cannot_take_is_refused_naming_it():
         tracker.command(0.01 * k)
     seen = sc.sensor.kind.expected(sc.sensor, np.array([tracker.estimate]))[0]  # every landmark read where it is
     estimate = tracker.estimate
-    with pytest.raises(ValueError, match=r"t = 0.1 s is 0.09 s before the last call \(0.19 s\).*history = 0.05 s"):
+    with pytest.raises(LateReadingError, match=r"t = 0.1 s is 0.09 s before the last call \(0.19 s\).*history = 0.05 s"):
         tracker.update(0.1, seen)
     np.testing.assert_array_equal(tracker.estimate, estimate)  # nothing changed
     assert tracker.update(0.15, nothing) == biotrack.StepStatus.MISSING  # nothing read: nothing to go back for
     assert tracker.update(0.15, seen) & biotrack.StepStatus.USED
     tracker.reset()  # forgets the calls
     tracker.command(0.3)
-    with pytest.raises(ValueError, match="before the last call"):
-        tracker.update(0.29, seen)
+    with pytest.raises(LateReadingError, match=r"t = 0.29 s is before the filter \(re\)started \(at 0.3 s\)"):
+        tracker.update(0.29, seen)  # within the history, but from before the filter started
     with pytest.raises(ValueError, match="t must not go back"):  # the calls other than update take no time before the last
         tracker.command(0.29)

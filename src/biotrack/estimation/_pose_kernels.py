@@ -667,6 +667,12 @@ def sym6(A):
     return (float(A[0, 0]), float(A[0, 1]), float(A[0, 2]), float(A[1, 1]), float(A[1, 2]), float(A[2, 2]))
 
 
+def matrix3(P):
+    """The symmetric 3x3 matrix of an upper triangle (p00, p01, p02, p11, p12, p22): ``sym6`` undone."""
+    p00, p01, p02, p11, p12, p22 = P
+    return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]], dtype=float)
+
+
 def weights7(W):
     """Sigma-point weights as the 7-tuple the kernels take."""
     return tuple(float(w) for w in W)

@@ -2,7 +2,7 @@
 
 A robot is one run of ``sim.batch``'s loop cut at its steps: ``start`` is the loop's start (the
 world's, ``cycle.world_start``, the filter's P0 and, for a sensor of its own, its first sample fused,
-``cycle.sensor_start``); ``step`` is one pass of command -> world_step -> estimate with the agent's action
+``cycle.first_sample``); ``step`` is one pass of command -> world_step -> estimate with the agent's action
 on the command, the estimate predicted with the command or the wheel odometry and corrected with the
 world's pose reading or, where one is due, a sensor's own sample. ``restart`` starts the robots whose
 episode ended, in robot order, then ``advance`` steps the others, in ranges that threads may share. The
@@ -24,7 +24,7 @@ from .._jit import jit_inline
 from ..control.base import condition_error, soft_start
 from ..control.limits import limit_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import MISSING, STOPPED, USED
+from ..estimation.health import MISSING, USED
 from ..noise.pcg64 import run_state
 from ..robot import body_error
 from ..sensors import compiled as sensors
@@ -156,11 +156,11 @@ def _begin(R, j, L, W, S, P0):
         P, repaired = pose.checked_covariance(P0)
     status = USED
     if S.kind != kinds.THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
-        prior = P
-        x, P, status = cycle.sensor_start(L.filter_kind, S.kind, S.loop, L.filter, words, run, p, P, R.errors, R.readings, R.sensor_gens,
-                                          R.fault_gens, R.sensor_held, j)
+        cycle.first_sample(S.kind, S.loop, words, run, p, R.errors, R.readings, R.sensor_gens, R.fault_gens, R.sensor_held, j)
         if S.loop.delay > 0:  # which reaches the filter d steps on: until then the prior
-            x, P, status = cycle.late_start(S.loop.start, prior, R.readings, R.lagged_x, R.lagged_P, R.reading_ring, j)
+            x, P, status = cycle.late_start(S.loop.start, P, R.readings, R.lagged_x, R.lagged_P, R.reading_ring, j)
+        else:
+            x, P, status = cycle.fuse_sample(L.filter_kind, S.kind, S.loop.params, S.loop.marks, L.filter, S.loop.start, P, R.readings, j)
         status |= repaired
     if S.odometry:
         g = run_state(words, run, odometry.STREAM)
@@ -241,7 +241,7 @@ def _advance(R, j, L, W, S, T, ref, v_d, w_d, a0, a1):
     R.pose[j, 0], R.pose[j, 1], R.pose[j, 2] = p
     P = (R.P[j, 0], R.P[j, 1], R.P[j, 2], R.P[j, 3], R.P[j, 4], R.P[j, 5])
     x, P, status = _estimate(R, j, L, S, k, x, P, v, w, z)
-    R.status[j] = status | R.repaired[j] | (STOPPED if stopped else 0)
+    R.status[j] = cycle.with_stop(status | R.repaired[j], stopped)
     R.repaired[j] = 0
     _store(R, j, p, x, P, lam, gens, held)
     R.law_state[j], R.u[j, 0], R.u[j, 1] = law_state, v, w

@@ -13,6 +13,11 @@ run's estimates.
 from typing import NamedTuple
 
 
+class LateReadingError(ValueError):
+    """A reading given to ``Tracker.update`` taken before the calls the tracker keeps: older than its
+    ``history``, or from before the filter (re)started. Nothing was changed; the reading can be left out."""
+
+
 class Call(NamedTuple):
     """One call, as the filter saw it."""
 

@@ -46,7 +46,7 @@ from ..sensors import SensorConfig
 from ..sensors import compiled as sensors
 from ..sim import cycle
 from . import compiled as online
-from .history import Call, History
+from .history import Call, History, LateReadingError
 
 _FLOAT64 = np.dtype(np.float64)
 
@@ -247,7 +247,8 @@ class Tracker:
         return self._compiled
 
     def reset(self):
-        """Forget the estimate and the controller's state; the next ``step`` starts from its measurement."""
+        """Forget the estimate, the controller's state and the calls kept for late readings (``history``); the
+        next ``step`` starts from its measurement."""
         self._warned = False  # the ReacquiredWarning: once between resets
         if self._history is not None:
             self._history.clear()
@@ -308,10 +309,7 @@ class Tracker:
         """The estimate's covariance (3, 3); ``P0`` before the first step and after a stop."""
         if self._compiled:
             s = self._s
-            if not s[online.STARTED]:
-                return self._P0.copy()
-            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
-            return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+            return pose_kernels.matrix3(s[online.COV : online.COV + 6]) if s[online.STARTED] else self._P0.copy()
         return self._P0.copy() if self._belief is None else self._belief.P[0].copy()
 
     def step(self, t: float, z) -> "tuple[float, float]":
@@ -330,9 +328,9 @@ class Tracker:
         if self._history is None:
             return self._step(t, z)
         with self._lock:
-            u = self._input_now(step=True)
+            u, z = self._input_now(step=True), _pose(z)
             v, w = self._step(t, z)
-            self._record(_time(t), u, (_pose(z), self._sensor, None), restarted=self.reacquired)
+            self._record(_time(t), u, (z, self._sensor, None), restarted=self.reacquired)
             return v, w
 
     def _step(self, t, z):
@@ -473,8 +471,7 @@ class Tracker:
         """(belief, time, status) of the objects from the compiled state s: ``_belief_now``'s form."""
         belief = None
         if s[online.STARTED]:
-            p00, p01, p02, p11, p12, p22 = s[online.COV : online.COV + 6]
-            P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+            P = pose_kernels.matrix3(s[online.COV : online.COV + 6])
             belief = self._filter.start(s[None, online.X : online.X + 3], P[None], seed=self.seed, runs=[0])
         return belief, float(s[online.TIME]) if s[online.TIMED] else None, None if s[online.STATUS] < 0 else StepStatus(int(s[online.STATUS]))
 
@@ -530,7 +527,9 @@ class Tracker:
         filter takes the sensor's h and the covariance of its reading (its ``R``; ``noise.R``, which the
         pose sensor does not carry, is the filter's), or ``R``, that of this one reading (a localizer's
         pose with its covariance), where given. Returns the ``StepStatus`` of the correction; a pose
-        starts the filter, as ``step`` does, when nothing has yet."""
+        starts the filter, as ``step`` does, when nothing has yet. A reading taken before the last call is
+        fused at its own time (``history``); one older than the history kept, or from before the filter
+        (re)started, raises ``LateReadingError`` and changes nothing."""
         sensor = self._sensor if sensor is None else sensor
         if not isinstance(sensor, SensorConfig):
             raise TypeError(f"sensor must be a biotrack.sensors.SensorConfig, got {sensor!r}")
@@ -634,8 +633,12 @@ class Tracker:
         calls = self._history.calls
         base = self._history.base(t)
         if base is None:
-            raise ValueError(f"t = {t!r} s is {last - t:.6g} s before the last call ({last!r} s): a reading that late needs the calls "
-                             f"since, and the tracker keeps them for history = {self._history.span:g} s (while the filter runs)")
+            if last - t > self._history.span:
+                raise LateReadingError(f"t = {t!r} s is {last - t:.6g} s before the last call ({last!r} s): a reading that late needs "
+                                       f"the calls since, and the tracker keeps them for history = {self._history.span:g} s")
+            since = f"at {calls[0].t!r} s" if calls else "since"
+            raise LateReadingError(f"t = {t!r} s is before the filter (re)started ({since}): a late reading goes back to the calls "
+                                   "since the filter started, and there is none at or before t")
         later = calls[base + 1 :]
         present = self._belief_now()
         try:

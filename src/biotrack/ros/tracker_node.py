@@ -31,21 +31,20 @@ geometry_msgs/PoseWithCovarianceStamped on ``amcl_pose`` (in ``map_frame_id``) i
 wheel odometry's speeds over the time since the last one), then ``Tracker.command(t)`` goes out on
 ``cmd_vel``. The estimate, the reference and the path are then in ``map_frame_id``; t = 0 at the first
 localizer pose (until then, zero commands). A localizer pose stamped before the last odometry (a
-localizer's latency) is carried to that odometry's time by the odometry's own motion since its stamp
-(its poses in ``odom_frame_id``) and fused there.
+localizer's latency, up to ``history`` s) is fused at its own time: the tracker goes back to its estimate
+then and runs the filter's part of the calls since again (``Tracker(history=...)``), as ``simulate`` fuses a
+late sensor's readings; an older one is left out, with a warning.
 
 The measurement is that of the scenario's sensor (``sensor.type``; the position and landmark sensors need
-``localizer:=true``), one ``Tracker.update`` per message, each late one carried to the last odometry's time:
+``localizer:=true``), one ``Tracker.update`` per message, each late one at its own time as above:
 
 - ``pose`` (the default): geometry_msgs/PoseWithCovarianceStamped on ``amcl_pose``, as above;
 - ``position`` (a GPS, a motion-capture marker): geometry_msgs/PointStamped on ``position``, the fix
-  (x, y) in ``map_frame_id``, fused with ``sensor.R``; a late fix is carried by the odometry's motion
-  since its stamp, turned by the estimate's heading then;
+  (x, y) in ``map_frame_id``, fused with ``sensor.R``;
 - ``landmarks`` (a camera, a lidar's fiducials): geometry_msgs/PoseArray on ``landmarks``, one sample:
   a pose per landmark of ``sensor.landmarks``, in its order, at the landmark's position in the robot's
   frame (x ahead, y left: range and bearing are taken from it), NaN (any component) where it was not seen;
-  fused with ``sensor.R``, a landmark after the other; a late sample is moved into the robot's frame at
-  the last odometry by the odometry's motion since its stamp.
+  fused with ``sensor.R``, a landmark after the other.
 
 Neither reads a pose to start from: the filter starts at the scenario's start estimate (the robot's start
 pose) at the first odometry, t = 0 there, and commands from then on, on the wheels until the first reading;
@@ -57,8 +56,6 @@ goes on from where it was, the resumed odometry's twist predicting over the gap 
 correction a localizer publishes; run it so where the localizer publishes none).
 """
 
-import bisect
-import collections
 import math
 
 import numpy as np
@@ -70,6 +67,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from .. import Tracker
+from ..online import LateReadingError
 from . import messages
 from .node import Setting, configure
 
@@ -78,13 +76,12 @@ SETTINGS = {
     "odom_timeout": Setting(0.5, "duration", "seconds without odometry after which a zero command goes out"),
     "control_rate": Setting(0.0, "rate", "Hz of a control timer (0: a step per odometry message)"),
     "localizer": Setting(False, "bool", "measure with the sensor's topic (amcl_pose, position or landmarks), predict with the odometry's twist"),
+    "history": Setting(1.0, "duration", "seconds a reading may be older than the last odometry (localizer mode): fused at its own time"),
     "publish_tf": Setting(False, "bool", "broadcast the estimate on /tf"),
     "odom_frame_id": Setting("odom", "name", "the odometry's frame"),
     "base_frame_id": Setting("base_link", "name", "the robot's frame"),
     "map_frame_id": Setting("map", "name", "the localizer's frame (localizer mode)"),
 }
-ODOMETRY_KEPT = 2000
-"""The odometry poses kept to carry a late localizer pose forward (20 s at 100 Hz)."""
 PATH_POSES = 2000
 """The most poses ``~/path`` holds (spread evenly over the horizon)."""
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -108,7 +105,7 @@ class TrackerNode(Node):
             raise ValueError(f"the scenario's {self._sensor.type} sensor measures on its own topic ({MEASURED[self._sensor.type][1]}), "
                              "predicted with the odometry's twist: run with localizer:=true")
         self._tf = messages.tf_broadcaster(self, settings["publish_tf"], required=True)
-        self.tracker = Tracker.from_scenario(self.scenario)
+        self.tracker = Tracker.from_scenario(self.scenario, history=settings["history"] if self.localizer else 0.0)  # odometry is never late
         warm = Tracker.from_scenario(self.scenario)  # load the compiled step now, not at the first odometry
         if self._sensor.type == "pose":
             warm.step(0.0, self.scenario.start)
@@ -139,7 +136,6 @@ class TrackerNode(Node):
         self._last = None  # the stamp of the last odometry taken
         self._latest = None  # (stamp, z) not stepped yet (control_rate > 0)
         self._time = None  # localizer mode: the stamp the tracker has been advanced to
-        self._odometry = collections.deque(maxlen=ODOMETRY_KEPT)  # localizer mode: (stamp, pose in the odom frame)
         self._twist = None  # localizer mode: the last odometry's (v, w)
         self._sent = (0.0, 0.0, 0)  # the last command and its stamp
         self._lost = False  # odometry stopped for odom_timeout
@@ -192,7 +188,7 @@ class TrackerNode(Node):
             self._send(*self._sent)
 
     def _on_timeout(self):
-        if self._origin is None and not (self.localizer and self._odometry):
+        if self._origin is None and not (self.localizer and self._last is not None):
             if self._lost:
                 self.get_logger().warning("still no odometry: the robot is held stopped", throttle_duration_sec=5.0)
             return
@@ -203,7 +199,6 @@ class TrackerNode(Node):
             self.get_logger().warning(f"no odometry for {self._timeout:g} s: zero command sent", throttle_duration_sec=1.0)
             return
         self._origin = self._latest = self._time = self._last = None
-        self._odometry.clear()
         self._lost = True
         self.tracker.reset()
         self._send(0.0, 0.0, self.get_clock().now().nanoseconds)
@@ -245,8 +240,6 @@ class TrackerNode(Node):
 
     def _on_wheel_odometry(self, ns, msg):
         pose = messages.pose_of(msg)
-        if all(math.isfinite(c) for c in pose):
-            self._odometry.append((ns, pose))
         if self._origin is None:
             if self._sensor.reads_pose:  # no localizer pose yet: held stopped
                 self._send(0.0, 0.0, ns)
@@ -289,14 +282,14 @@ class TrackerNode(Node):
             return
         R = self._covariance(R)
         if R is not None:
-            self._fuse(ns, z, self._carried, R=R)
+            self._fuse(ns, z, R=R)
 
     def _on_position(self, msg):
         z = (msg.point.x, msg.point.y)
         if not all(math.isfinite(c) for c in z):
             self.get_logger().warning(f"a position fix that is not finite, {z}: ignored", throttle_duration_sec=1.0)
             return
-        self._fuse(messages.stamp_ns(msg.header.stamp), z, self._carried_position)
+        self._fuse(messages.stamp_ns(msg.header.stamp), z)
 
     def _on_landmarks(self, msg):
         z = messages.range_bearing(msg)
@@ -306,32 +299,30 @@ class TrackerNode(Node):
                                       "ignored", throttle_duration_sec=1.0)
             return
         z[~np.isfinite(z).all(axis=1)] = np.nan
-        self._fuse(messages.stamp_ns(msg.header.stamp), z, self._carried_landmarks)
+        self._fuse(messages.stamp_ns(msg.header.stamp), z)
 
-    def _fuse(self, ns, z, carry, R=None):
-        """Fuse the reading z stamped ns (a late one carried to the last odometry's time by ``carry``)."""
+    def _fuse(self, ns, z, R=None):
+        """Fuse the reading z stamped ns: at its own time when it is late (``history``), after a prediction
+        with the last twist when it is ahead of the odometry."""
         if self._origin is None:
             self._begin(ns)
             self._time = ns
-        elif ns < self._time:  # late (a localizer's latency): carried forward to the last odometry by the wheels' motion
-            carried = self._moved(ns, z, carry)
-            if carried is None:
-                self.get_logger().warning(f"a reading {(self._time - ns) / messages.NS:.3f} s older than the last odometry, from before "
-                                          "the odometry kept: ignored", throttle_duration_sec=1.0)
-                return
-            z, ns = carried, self._time
         t = (ns - self._origin) / messages.NS
         try:
             if ns > self._time:  # ahead of the odometry: predicted with its last twist, not the last command
                 self.tracker.predict(t, self._twist)
             self.tracker.update(t, z, R=R)
+        except LateReadingError as exc:
+            self.get_logger().warning(f"a reading {(self._time - ns) / messages.NS:.3f} s older than the last odometry: ignored ({exc})",
+                                      throttle_duration_sec=1.0)
+            return
         except ValueError as exc:
             return self._failed(t, exc)
-        self._time = ns
+        self._time = max(self._time, ns)
         estimate = self.tracker.estimate
-        if estimate is not None:  # the correction, at the time it was fused
+        if estimate is not None:  # the correction, at the time of the tracker's last call
             v, w, _ = self._sent
-            self._estimate.publish(messages.odometry(ns, self._frame, self._base_frame, estimate, self.tracker.covariance, v, w))
+            self._estimate.publish(messages.odometry(self._time, self._frame, self._base_frame, estimate, self.tracker.covariance, v, w))
 
     def _covariance(self, R):
         """The localizer's R, the scenario's noise.R where it gives none (all zero), None (with a warning) where it is no covariance."""
@@ -343,49 +334,6 @@ class TrackerNode(Node):
                                       throttle_duration_sec=1.0)
             return None
         return 0.5 * (R + R.T)
-
-    def _odometry_at(self, ns):
-        """The odometry's pose at stamp ns, interpolated between the poses kept (the last one after them);
-        None before them."""
-        stamps = [s for s, _ in self._odometry]
-        i = bisect.bisect_left(stamps, ns)
-        if i == len(stamps):
-            return self._odometry[-1][1] if stamps else None
-        if i == 0 and stamps[0] != ns:
-            return None
-        (s1, p1) = self._odometry[i]
-        if s1 == ns:
-            return p1
-        (s0, p0) = self._odometry[i - 1]
-        a = (ns - s0) / (s1 - s0)
-        step = messages.relative(p0, p1)
-        return messages.compose(p0, (a * step[0], a * step[1], a * step[2]))
-
-    def _moved(self, ns, z, carry):
-        """``carry(z, motion)`` with the odometry's motion from stamp ns to the last odometry (in the robot's
-        frame at ns); None where the odometry kept does not reach back to ns."""
-        then, now = self._odometry_at(ns), self._odometry_at(self._time)
-        if then is None or now is None:
-            return None
-        return carry(z, messages.relative(then, now))
-
-    @staticmethod
-    def _carried(z, motion):
-        """A pose moved on by the robot's motion since it."""
-        return messages.compose(z, motion)
-
-    def _carried_position(self, z, motion):
-        """A position moved on by the robot's motion since it, turned by the estimate's heading then."""
-        estimate = self.tracker.estimate
-        heading = 0.0 if estimate is None else estimate[2] - motion[2]
-        return messages.compose((z[0], z[1], heading), motion)[:2]
-
-    @staticmethod
-    def _carried_landmarks(z, motion):
-        """Ranges and bearings seen from the robot's pose after the motion (NaN stays NaN)."""
-        xy = z[:, 0:1] * np.column_stack([np.cos(z[:, 1]), np.sin(z[:, 1])])
-        moved = np.array([messages.relative(motion, (x, y, 0.0))[:2] for x, y in xy]).reshape(-1, 2)
-        return np.column_stack([np.hypot(moved[:, 0], moved[:, 1]), np.arctan2(moved[:, 1], moved[:, 0])])
 
     def _publish_correction(self, ns, odometry_pose):
         """map -> odom on /tf: the estimate (in map) composed with the inverse of the odometry's pose (in odom)."""

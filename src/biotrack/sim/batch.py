@@ -21,7 +21,7 @@ from .._jit import borrowed, jit, jit_inline, jit_piece, jit_variant, keep_alive
 from ..control import backstepping, bioinspired, feedback_linearization, sliding_mode
 from ..control.base import soft_start
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import MISSING, STOPPED, USED
+from ..estimation.health import MISSING, USED
 from ..noise.pcg64 import run_state, seed_words
 from ..plants import signals
 from ..sensors import compiled as sensors
@@ -139,7 +139,7 @@ def _filter_steps(filter_kind, lanes, L, x_, P_, status_, extra_, v_, w_, z_, st
         x, P, status, exact_[j] = pose.fast_step(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt, get3(z_, j))
         set3(x_, j, x)
         set6(P_, j, P)
-        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        extra_[j] = cycle.with_stop(extra_[j], stopped_[j])
         status_[j] = status | extra_[j]
     for j in range(lanes):
         if not exact_[j]:
@@ -167,7 +167,7 @@ def _sensor_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, ex
         x, P, exact_[j] = pose.fast_predict(filter_kind, L.filter, x, P, v_[j], w_[j], L.dt)
         set3(x_, j, x)
         set6(P_, j, P)
-        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        extra_[j] = cycle.with_stop(extra_[j], stopped_[j])
         status_[j] = extra_[j] | MISSING
     for j in range(lanes):
         if not exact_[j]:
@@ -195,7 +195,7 @@ def _late_steps(filter_kind, sensor_kind, lanes, L, Sn, k, x_, P_, status_, extr
                                        u_ring, r_ring, j)
         set3(x_, j, x)
         set6(P_, j, P)
-        extra_[j] |= vmath.select(stopped_[j], STOPPED, 0)
+        extra_[j] = cycle.with_stop(extra_[j], stopped_[j])
         status_[j] = status | extra_[j]
 
 
@@ -277,12 +277,12 @@ def _block(V, filter_kind, sensor_kind, use_odometry, lanes, lo, hi, words, run_
             set6(P_, j, P)
             status_[j], extra_[j] = USED, repaired
             if sensor_kind != THESIS_SENSOR:  # the filter starts at the start pose and corrects with the first sample
-                P_prior = P
-                x, P, status = cycle.sensor_start(filter_kind, sensor_kind, Sn, L.filter, words, run_ids[base + min(j, m - 1)], p, P, e_, r_, sgen,
-                                                  sfgen, s_held, j)
+                cycle.first_sample(sensor_kind, Sn, words, run_ids[base + min(j, m - 1)], p, e_, r_, sgen, sfgen, s_held, j)
                 set3(z_, j, cycle.sample_pose(sensor_kind, r_, j))
-                if late:
-                    x, P, status = cycle.late_start(Sn.start, P_prior, r_, xl_, Pl_, r_ring, j)
+                if late:  # which reaches the filter d steps on: until then the prior
+                    x, P, status = cycle.late_start(Sn.start, P, r_, xl_, Pl_, r_ring, j)
+                else:
+                    x, P, status = cycle.fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, L.filter, Sn.start, P, r_, j)
                 set3(x_, j, x)
                 set6(P_, j, P)
                 status_[j] = status | repaired

@@ -36,7 +36,7 @@ from ..control.base import condition_error
 from ..control.compiled import law
 from ..control.limits import MAX_SPEED, MAX_TURN_RATE, limit_command
 from ..estimation import _pose_kernels as pose
-from ..estimation.health import MISSING
+from ..estimation.health import MISSING, STOPPED
 from ..estimation.models import sensor_models
 from ..estimation.state import estimate_objects  # noqa: F401 (the filter's half at the object level, beside command_objects)
 from ..geometry import wrap_scalar
@@ -252,6 +252,15 @@ def executable_runs(v, w, state):
     return executable.py_func(np.asarray(v, dtype=float), np.asarray(w, dtype=float), np.where(law_finite, 0.0, np.inf))
 
 
+@jit_inline
+def with_stop(status, stopped):
+    """The status a simulated step records, written once for the batch loop, the object loop and the Gym
+    robots: ``status`` with ``StepStatus.STOPPED`` where the stop rule (``executable``) holds the robot at
+    rest. Branch-free, elementwise on arrays (``with_stop.py_func``). (The Tracker tells a stop apart, as
+    ``Tracker.stopped``: its filter starts afresh.)"""
+    return status | (STOPPED * stopped)
+
+
 # ---- the filter's half ------------------------------------------------------------------------
 
 
@@ -320,12 +329,11 @@ def _put4(a, i, g):
 
 
 @jit_piece
-def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, gens, fault_gens, held, j):
-    """Robot j's first sample, of its start pose p, fused into the filter's first estimate ``Sn.start``
-    (the start pose) with the covariance P by the filter of this kind and parameters fp: its errors
-    zeroed and its streams begun (rows j of gens (robots, 4) and fault_gens (robots, 3, 4)), the sample
-    into column j of r, as ``sensors.compiled.sample``. ``Sn`` is a ``sim.batch.SensorLoop``; returns
-    (x, P, status)."""
+def first_sample(sensor_kind, Sn, words, run, p, errors, r, gens, fault_gens, held, j):
+    """Robot j's first sample, of its start pose p, into column j of r, as ``sensors.compiled.sample``: its
+    errors zeroed and its streams begun (rows j of gens (robots, 4) and fault_gens (robots, 3, 4)). ``Sn``
+    is a ``sim.batch.SensorLoop``. The filter starts at ``Sn.start`` and fuses it (``fuse_sample``), or,
+    for a late sensor, keeps it until it arrives (``late_start``)."""
     g = run_state(words, run, SENSOR_STREAM)
     for q in range(errors.shape[0]):
         errors[q, j] = 0.0
@@ -333,7 +341,6 @@ def sensor_start(filter_kind, sensor_kind, Sn, fp, words, run, p, P, errors, r, 
     g, fg, _ = sensors.sample(sensor_kind, Sn.params, Sn.marks, Sn.faults, p, -math.inf, Sn.coefficient[0], g, fg, errors, r, held, j)
     _put4(gens, j, g)
     put_fault_gens(fault_gens, j, fg)
-    return fuse_sample(filter_kind, sensor_kind, Sn.params, Sn.marks, fp, Sn.start, P, r, j)
 
 
 @jit_inline

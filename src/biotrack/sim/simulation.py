@@ -207,7 +207,7 @@ def _object_loop(sc, controller, filt, plant, ids, seed, time, ref):
                 injected[:, k + 1] = reader.flags
             meas[:, k + 1] = sc.sensor.kind.as_pose(readings[:, k + 1])
             belief = fusion.step(k + 1, u_filter, readings[:, k + 1])
-        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, belief.status | np.where(stopped, STOPPED, 0)
+        est[:, k + 1], cov[:, k + 1], status[:, k + 1] = belief.x, belief.P, cycle.with_stop.py_func(belief.status, stopped)
     return (pose, meas, est, cov, v, w, v_s, status, injected), signals, readings
 
 
