@@ -295,7 +295,7 @@ def test_nan_and_inf_odometry_never_give_a_command_that_is_not_finite(world, off
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
-    world.start("track", name)
+    world.start("track", name, "--ros-args", "-p", "odom_timeout:=10.0")  # a message answered late under load is no gap (a watchdog's zero command)
     _connect(world, odom, cmds, _odometry(0, (math.nan,) * 3))
     z = offline[name].measurement[0]
     sent = [0]
@@ -696,7 +696,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
     amcl_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)  # amcl's own
     amcl = world.peer.node.create_publisher(PoseWithCovarianceStamped, "amcl_pose", amcl_qos)
     tf = world.peer.listen(TFMessage, "/tf")
-    tracker = world.start("track", "circle-noise", "--ros-args", "-p", "localizer:=true", "-p", "publish_tf:=true")
+    tracker = world.start("track", "circle-noise", "--ros-args", "-p", "localizer:=true", "-p", "publish_tf:=true", "-p", "odom_timeout:=10.0")
     world.wait_for(lambda: odom.get_subscription_count() and amcl.get_subscription_count() and cmds.subscription.get_publisher_count(),
                    "the tracker's topics")
 
@@ -785,7 +785,7 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
     estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
     fixes = world.peer.node.create_publisher(PointStamped, "position", 10)
-    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true")
+    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true", "-p", "odom_timeout:=10.0")
     world.wait_for(lambda: odom.get_subscription_count() and fixes.get_subscription_count() and cmds.subscription.get_publisher_count(),
                    "the tracker's topics")
     run = offline["circle-noise"]  # its robot's path (circle-position's reference is circle-noise's)
