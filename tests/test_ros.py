@@ -89,7 +89,11 @@ class World:
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
                     "ROS_LOG_DIR": str(tmp_path / "ros-log"), "PYTHONUNBUFFERED": "1"}
 
-    def start(self, *args, env=None):
+    def start(self, *args, env=None, watchdog=False):
+        """``biotrack ros *args``; a tracker gets ``odom_timeout:=10.0`` unless the test gives one or counts on
+        the default's 0.5 s (``watchdog=True``): under load an odometry answered late is no odometry gap."""
+        if args[0] == "track" and not watchdog and not any("odom_timeout" in a for a in args):
+            args = (*args, *(() if "--ros-args" in args else ("--ros-args",)), "-p", "odom_timeout:=10.0")
         log = open(self.tmp / f"{len(self.processes)}-{args[0]}.log", "w")
         p = subprocess.Popen([sys.executable, "-m", "biotrack", "ros", *args], env={**self.env, **(env or {})}, stdout=log,
                              stderr=subprocess.STDOUT, start_new_session=True)
@@ -181,9 +185,9 @@ def _drive(world, flag, lockstep):
     truth = world.peer.listen(Odometry, "/biotrack_sim/ground_truth")
     sim = world.start("sim", "circle-1", *(["--lockstep"] if lockstep else []), "--ros-args", "-p", flag)
     world.wait_for(lambda: truth.subscription.get_publisher_count() > 0, "the simulated robot")  # then we hear its run whole
-    # the run starts when the tracker is up; a loaded machine may hold the robot's process past the watchdog's
-    # 0.5 s (then the tracker starts afresh, as it should): the watchdog is test_the_tracker_stops_the_robot_...'s
-    world.start("track", "circle-1", "--ros-args", "-p", flag, "-p", "odom_timeout:=10.0")
+    # the run starts when the tracker is up (a loaded machine may hold the robot's process past the watchdog's
+    # 0.5 s: ``World.start`` gives the tracker 10 s; the watchdog is test_the_tracker_stops_the_robot_...'s)
+    world.start("track", "circle-1", "--ros-args", "-p", flag)
     world.wait_for(lambda: sim.poll() is not None, "the end of the simulated run")
     assert sim.returncode == 0, world.logs()
     world.wait_for(lambda: truth and _stamp(truth[-1][1]) - _stamp(truth[0][1]) >= 1000 * 10_000_000, "the last ground truth", 2.0)
@@ -213,7 +217,7 @@ def test_the_tracker_stops_the_robot_when_its_odometry_stops(world):
     _, TwistStamped, _ = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     sim = world.start("sim", "circle-1")
-    tracker = world.start("track", "circle-1")
+    tracker = world.start("track", "circle-1", watchdog=True)
     world.wait_for(lambda: len(cmds) >= 100, "a second of commands")
     assert all(m.twist.linear.x != 0.0 for _, m in cmds[5:100])
     killed = time.monotonic()
@@ -295,7 +299,7 @@ def test_nan_and_inf_odometry_never_give_a_command_that_is_not_finite(world, off
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
-    world.start("track", name, "--ros-args", "-p", "odom_timeout:=10.0")  # a message answered late under load is no gap (a watchdog's zero command)
+    world.start("track", name)
     _connect(world, odom, cmds, _odometry(0, (math.nan,) * 3))
     z = offline[name].measurement[0]
     sent = [0]
@@ -348,7 +352,7 @@ def test_after_an_odometry_gap_the_tracker_starts_afresh_and_drops_stale_stamps(
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
-    tracker = world.start("track", "circle-1")
+    tracker = world.start("track", "circle-1", watchdog=True)
     z = offline["circle-1"].measurement[0]
     _connect(world, odom, cmds, _odometry(0, z[0]))
     for k in range(1, 30):
@@ -369,7 +373,7 @@ def test_ros_parameters_override_the_scenario(world):
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
-    world.start("track", "circle-1", "--ros-args", "-p", "controller.type:=backstepping", "-p", "controller.C1:=2")
+    world.start("track", "circle-1", "--ros-args", "-p", "controller.type:=backstepping", "-p", "controller.C1:=2", watchdog=True)
     _connect(world, odom, cmds, _odometry(0, (0.0, -0.8, 0.0)))
     v = cmds[0][1].twist.linear.x
     assert v == pytest.approx(2.0, abs=1e-12)  # backstepping's v(0) = C1 e_X(0), e_X(0) = 1 on circle-1
@@ -582,7 +586,7 @@ def test_with_clock_the_simulated_robot_is_the_clock_of_a_tracker_on_sim_time(wo
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     sim = world.start("sim", "circle-1", "--lockstep", "--clock")
     world.wait_for(lambda: truth.subscription.get_publisher_count() > 0, "the simulated robot")
-    tracker = world.start("track", "circle-1", "--ros-args", "-p", "use_sim_time:=true")
+    tracker = world.start("track", "circle-1", "--ros-args", "-p", "use_sim_time:=true", watchdog=True)
     world.wait_for(lambda: sim.poll() is not None, "the end of the simulated run")
     assert sim.returncode == 0, world.logs()
     end = 1000 * 10_000_000
@@ -696,7 +700,7 @@ def test_with_a_localizer_the_tracker_predicts_on_the_wheels_and_corrects_with_a
     amcl_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)  # amcl's own
     amcl = world.peer.node.create_publisher(PoseWithCovarianceStamped, "amcl_pose", amcl_qos)
     tf = world.peer.listen(TFMessage, "/tf")
-    tracker = world.start("track", "circle-noise", "--ros-args", "-p", "localizer:=true", "-p", "publish_tf:=true", "-p", "odom_timeout:=10.0")
+    tracker = world.start("track", "circle-noise", "--ros-args", "-p", "localizer:=true", "-p", "publish_tf:=true")
     world.wait_for(lambda: odom.get_subscription_count() and amcl.get_subscription_count() and cmds.subscription.get_publisher_count(),
                    "the tracker's topics")
 
@@ -785,7 +789,7 @@ def test_with_a_position_sensor_the_tracker_predicts_on_the_wheels_and_corrects_
     estimates = world.peer.listen(Odometry, "/biotrack_tracker/estimate")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
     fixes = world.peer.node.create_publisher(PointStamped, "position", 10)
-    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true", "-p", "odom_timeout:=10.0")
+    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true")
     world.wait_for(lambda: odom.get_subscription_count() and fixes.get_subscription_count() and cmds.subscription.get_publisher_count(),
                    "the tracker's topics")
     run = offline["circle-noise"]  # its robot's path (circle-position's reference is circle-noise's)
@@ -838,7 +842,7 @@ def test_after_an_odometry_gap_a_tracker_on_a_position_sensor_goes_on_from_where
     _, TwistStamped, Odometry = _msgs()
     cmds = world.peer.listen(TwistStamped, "cmd_vel")
     odom = world.peer.node.create_publisher(Odometry, "odom", 10)
-    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true")
+    tracker = world.start("track", "circle-position", "--ros-args", "-p", "localizer:=true", watchdog=True)
     local = biotrack.Tracker.from_scenario("circle-position")
     ns = lambda k: k * 10_000_000  # noqa: E731
     _connect(world, odom, cmds, _wheel_odometry(ns(0), (0.0, 0.0, 0.0), 0.0, 0.0))
